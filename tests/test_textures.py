@@ -1,0 +1,138 @@
+"""Tests of vimagen.textures: names and sets, exact colours, determinism, dark variants, PNG cache."""
+
+import hashlib
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from vimagen import textures as tx
+
+
+def test_names_are_the_49_of_vima():
+    assert len(tx.TEXTURES) == 49
+    assert len(set(tx.TEXTURES)) == 49
+    assert set(tx.PLAIN_COLOURS) <= set(tx.TEXTURES)
+    assert "red and yellow stripe" in tx.TEXTURES and "yellow and red stripe" not in tx.TEXTURES
+    assert "blue and purple polka dot" in tx.TEXTURES and "polka dot" in tx.TEXTURES
+    assert sum(n.endswith(" stripe") for n in tx.TEXTURES) == 10
+    assert (
+        sum(n.endswith(" polka dot") for n in tx.TEXTURES) == 10
+    )  # pairs; "polka dot" is the multicolour one
+    assert sum(n.endswith(" swirl") for n in tx.TEXTURES) == 5
+    assert sum(n.endswith(" paisley") for n in tx.TEXTURES) == 5
+
+
+def test_texture_sets_are_disjoint_subsets():
+    s1, s2 = set(tx.TEXTURE_SET_1), set(tx.TEXTURE_SET_2)
+    assert (len(s1), len(s2)) == (len(tx.TEXTURE_SET_1), len(tx.TEXTURE_SET_2)) == (19, 20)
+    assert s1 <= set(tx.TEXTURES) and s2 <= set(tx.TEXTURES)
+    assert not s1 & s2
+
+
+@pytest.mark.parametrize("name", sorted(tx.PLAIN_COLOURS))
+def test_plain_colours_are_exact(name):
+    img = tx.texture_image(name)
+    assert (img == np.array(tx.PLAIN_COLOURS[name], np.uint8)).all()
+    assert tx.mean_rgb(name) == tx.PLAIN_COLOURS[name]
+    assert tx.PLAIN_COLOURS["red"] == (255, 87, 89) and tx.PLAIN_COLOURS["olive"] == (128, 128, 0)
+
+
+@pytest.mark.parametrize("name", tx.TEXTURES)
+def test_every_texture_is_a_128_rgb_tile(name):
+    img = tx.texture_image(name)
+    assert img.shape == (128, 128, 3) and img.dtype == np.uint8
+    assert not img.flags.writeable
+    if name not in tx.PLAIN_COLOURS:
+        assert img.reshape(-1, 3).std(axis=0).max() > 5, "a pattern should not be flat"
+
+
+def test_same_bytes_every_run():
+    names = ["granite", "magma", "red paisley", "blue swirl", "dark red and yellow stripe", "polka dot"]
+    code = (
+        "import hashlib; from vimagen import textures as tx; "
+        f"print(hashlib.sha256(b''.join(tx.texture_image(n).tobytes() for n in {names!r})).hexdigest())"
+    )
+    run = [sys.executable, "-c", code]
+    runs = {subprocess.run(run, capture_output=True, text=True, check=True).stdout.strip() for _ in range(2)}
+    before = b"".join(tx.texture_image(n).tobytes() for n in names)
+    tx.texture_image.cache_clear()
+    after = b"".join(tx.texture_image(n).tobytes() for n in names)
+    assert before == after and runs == {hashlib.sha256(before).hexdigest()}
+
+
+def test_dark_names_follow_vima():
+    assert tx.dark_name("red") == "dark red"
+    assert tx.dark_name("red and yellow stripe") == "dark red and yellow stripe"
+    assert tx.dark_name("dark red") == "dark red"
+    assert tx.light_name("dark blue swirl") == "blue swirl"
+    assert len(tx.DARKENABLE_TEXTURES) == 33
+    assert all(tx.is_known(tx.dark_name(n)) for n in tx.DARKENABLE_TEXTURES)
+    for no_dark in ("olive", "red paisley", "brick", "polka dot"):
+        assert tx.is_known(no_dark) and not tx.is_known("dark " + no_dark)
+        with pytest.raises(ValueError, match="no dark variant"):
+            tx.dark_name(no_dark)
+    assert not tx.is_known("dark dark red") and not tx.is_known("magenta")
+
+
+def _value(img):
+    return img.astype(np.float64).max(axis=-1)
+
+
+@pytest.mark.parametrize("name", tx.DARKENABLE_TEXTURES)
+def test_dark_variant_lowers_hsv_value_by_0_3(name):
+    light, dark = tx.texture_image(name), tx.texture_image(tx.dark_name(name))
+    drop = _value(light) - _value(dark)
+    expected = np.minimum(_value(light), 0.3 * 255)
+    assert np.abs(drop - expected).max() <= 1.0
+    assert drop.mean() == pytest.approx(0.3 * 255, abs=1.0)  # no pattern colour here is darker than V = 0.3
+    hsv_l = cv2.cvtColor(light, cv2.COLOR_RGB2HSV).astype(int)
+    hsv_d = cv2.cvtColor(dark, cv2.COLOR_RGB2HSV).astype(int)
+    if name in tx.PLAIN_COLOURS:  # hue and saturation kept
+        assert abs(hsv_l[0, 0, 0] - hsv_d[0, 0, 0]) <= 2 and abs(hsv_l[0, 0, 1] - hsv_d[0, 0, 1]) <= 3
+
+
+def test_dark_red_matches_vima_formula():
+    import colorsys
+
+    h, s, v = colorsys.rgb_to_hsv(*(c / 255 for c in tx.PLAIN_COLOURS["red"]))
+    expected = tuple(round(c * 255) for c in colorsys.hsv_to_rgb(h, s, max(0.0, v - 0.3)))
+    assert tx.mean_rgb("dark red") == expected
+
+
+def test_png_written_atomically_and_decodes(tmp_path, monkeypatch):
+    monkeypatch.setenv("VIMAGEN_CACHE", str(tmp_path))
+    assert tx.cache_dir() == tmp_path / "assets" / f"v{tx.TEXTURE_VERSION}" / "textures"
+    for name in ("tiger", "dark green swirl", "blue"):
+        path = tx.texture_path(name)
+        assert path.parent == tx.cache_dir() and path.suffix == ".png" and " " not in path.name
+        decoded = cv2.cvtColor(cv2.imread(str(path), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        assert (decoded == tx.texture_image(name)).all()
+        mtime = path.stat().st_mtime_ns
+        assert tx.texture_path(name) == path and path.stat().st_mtime_ns == mtime  # not rewritten
+    assert sorted(p.name for p in tx.cache_dir().iterdir()) == [
+        "blue.png",
+        "dark_green_swirl.png",
+        "tiger.png",
+    ]
+
+
+def test_cache_dir_default(monkeypatch, tmp_path):
+    monkeypatch.delenv("VIMAGEN_CACHE", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert tx.cache_dir() == tmp_path / ".cache" / "vimagen" / "assets" / "v1" / "textures"
+
+
+@pytest.mark.parametrize("call", [tx.texture_image, tx.texture_path, tx.mean_rgb, tx.dark_name])
+def test_unknown_name_raises_value_error_naming_valid_ones(call):
+    with pytest.raises(ValueError, match="valid names: .*red and yellow stripe"):
+        call("red and orange stripe")
+
+
+def test_contact_sheet(tmp_path):
+    names = tx.TEXTURES + tuple(tx.dark_name(n) for n in ("red", "blue and purple stripe", "purple swirl"))
+    sheet = tx.contact_sheet(names)
+    assert sheet.ndim == 3 and sheet.shape[2] == 3 and sheet.dtype == np.uint8
+    assert cv2.imwrite(str(tmp_path / "sheet.png"), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))

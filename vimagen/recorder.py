@@ -1,0 +1,179 @@
+"""Episodes on disk: Parquet shards with Hugging Face `datasets` Features, written atomically.
+
+`datasets.load_dataset("parquet", data_files=...)` restores every type (images decode to PIL images) because the
+Features travel in the Parquet schema's metadata. Images are PNG bytes: RGB and segmentation are both lossless,
+so segmentation ids and static image regions survive exactly (detectors and LiteVLP's MOC rely on that).
+A shard is written to a temporary name and renamed when closed: on disk it is complete or absent.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from datasets import ClassLabel, Features, Image, List, Value
+
+from . import GENERATOR_VERSION
+from .effectors import END_EFFECTORS
+from .records import Action, Episode, ObjectInfo, Observation, Pose, PromptAsset
+
+PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 3]
+SHARD_PATTERN = "{task}-{partition}-{unit:05d}.parquet"
+
+
+def _floats(n: int) -> List:
+    return List(Value("float32"), length=n)
+
+
+POSE = {"position": _floats(3), "rotation": _floats(4)}
+VIEWS = {"rgb_front": Image(), "rgb_top": Image(), "segm_front": Image(), "segm_top": Image()}
+OBJECT = {
+    "obj_id": Value("int32"), "shape": Value("string"), "texture": Value("string"), "size": _floats(3),
+    "role": Value("string"), "pose_before": POSE, "pose_after": POSE,
+}
+ASSET_OBJECT = {"obj_id": Value("int32"), "shape": Value("string"), "texture": Value("string")}
+EPISODE_FEATURES = Features({
+    "episode_id": Value("string"),
+    "task": Value("string"),
+    "partition": Value("string"),
+    "seed": Value("int64"),
+    "prompt": Value("string"),
+    "prompt_assets": List({"name": Value("string"), "type": Value("string"), **VIEWS,
+                           "objects": List(ASSET_OBJECT)}),
+    "observations": List(VIEWS),
+    "actions": List({"pose0_position": _floats(2), "pose0_rotation": _floats(4), "pose1_position": _floats(2),
+                     "pose1_rotation": _floats(4), "obj_id": Value("int32")}),
+    "end_effector": ClassLabel(names=list(END_EFFECTORS)),
+    "objects": List(OBJECT),
+    "success": Value("bool"),
+    "task_info": Value("string"),  # JSON: what the task drew (angle, order, ...)
+    "generator_version": Value("string"),
+    "config": Value("string"),  # JSON: the generation options
+})
+SCHEMA = EPISODE_FEATURES.arrow_schema
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    if image.ndim == 3:
+        image = image[:, :, ::-1]  # cv2 writes BGR
+    ok, buf = cv2.imencode(".png", image, PNG_PARAMS)
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def decode_png(data: bytes) -> np.ndarray:
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise ValueError("image bytes do not decode")
+    return image[:, :, ::-1].copy() if image.ndim == 3 else image
+
+
+def _views(obs: Observation) -> dict:
+    return {k: {"bytes": encode_png(getattr(obs, k)), "path": None} for k in VIEWS}
+
+
+def _pose(pose: Pose) -> dict:
+    return {"position": list(pose.position), "rotation": list(pose.rotation)}
+
+
+def _object(info: ObjectInfo) -> dict:
+    return {"obj_id": info.obj_id, "shape": info.shape, "texture": info.texture, "size": list(info.size),
+            "role": info.role, "pose_before": _pose(info.pose_before),
+            "pose_after": _pose(info.pose_after or info.pose_before)}
+
+
+def _asset(asset: PromptAsset) -> dict:
+    return {"name": asset.name, "type": asset.type, **_views(asset.image),
+            "objects": [{"obj_id": o.obj_id, "shape": o.shape, "texture": o.texture} for o in asset.objects]}
+
+
+def _action(a: Action) -> dict:
+    return {"pose0_position": list(a.pose0_position), "pose0_rotation": list(a.pose0_rotation),
+            "pose1_position": list(a.pose1_position), "pose1_rotation": list(a.pose1_rotation), "obj_id": a.obj_id}
+
+
+def episode_row(ep: Episode, config: dict) -> dict:
+    """The episode as one row of plain Python values matching SCHEMA."""
+    return {
+        "episode_id": ep.episode_id, "task": ep.task, "partition": ep.partition, "seed": ep.seed,
+        "prompt": ep.prompt, "prompt_assets": [_asset(a) for a in ep.prompt_assets],
+        "observations": [_views(o) for o in ep.observations], "actions": [_action(a) for a in ep.actions],
+        "end_effector": END_EFFECTORS.index(ep.end_effector), "objects": [_object(o) for o in ep.objects],
+        "success": ep.success, "task_info": json.dumps(ep.task_info, sort_keys=True),
+        "generator_version": GENERATOR_VERSION, "config": json.dumps(config, sort_keys=True),
+    }
+
+
+class ShardWriter:
+    """Context manager writing episodes to one Parquet shard; the file appears only when the block succeeds.
+
+    Rows are flushed in row groups of `rows_per_group` episodes, so memory stays bounded by one group.
+    """
+
+    def __init__(self, path: str | os.PathLike, config: dict, rows_per_group: int = 16):
+        self.path = Path(path)
+        self.tmp = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}")
+        self.config = config
+        self.rows_per_group = rows_per_group
+        self._rows: list[dict] = []
+        self._writer: pq.ParquetWriter | None = None
+        self.count = 0
+
+    def __enter__(self) -> "ShardWriter":
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._writer = pq.ParquetWriter(self.tmp, SCHEMA, compression="zstd")
+        return self
+
+    def write(self, episode: Episode) -> None:
+        self._rows.append(episode_row(episode, self.config))
+        self.count += 1
+        if len(self._rows) >= self.rows_per_group:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._rows:
+            self._writer.write_table(pa.Table.from_pylist(self._rows, schema=SCHEMA))
+            self._rows = []
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            if exc_type is None:
+                self._flush()
+            self._writer.close()
+            if exc_type is None:
+                with open(self.tmp, "rb") as f:
+                    os.fsync(f.fileno())
+                os.replace(self.tmp, self.path)
+        finally:
+            if self.tmp.exists():
+                self.tmp.unlink()
+
+
+def write_json_atomic(path: str | os.PathLike, data) -> None:
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+@dataclass(frozen=True)
+class GenerationConfig:
+    """Options that decide the episodes of a dataset (anything else, like worker counts, does not)."""
+
+    tasks: tuple[str, ...]
+    partition: str
+    n: int
+    seed: int
+    generator_version: str = GENERATOR_VERSION
+    image_format: str = "png"
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["tasks"] = list(self.tasks)
+        return d

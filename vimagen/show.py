@@ -1,0 +1,76 @@
+"""Contact sheet of one episode: the prompt, its assets, each observation in both views, actions drawn on them."""
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .cameras import CAMERAS
+from .dataset import image
+
+_PAD = 6
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
+_PICK, _PLACE = (255, 60, 60), (40, 200, 255)
+
+
+def _label(img: np.ndarray, text: str) -> np.ndarray:
+    band = np.full((16, img.shape[1], 3), 255, np.uint8)
+    cv2.putText(band, text[:48], (3, 12), _FONT, 0.38, (0, 0, 0), 1, cv2.LINE_AA)
+    return np.vstack([band, img])
+
+
+def _draw_action(img: np.ndarray, view: str, action: dict, k: int) -> None:
+    cam = CAMERAS[view]
+    p0 = tuple(int(v) for v in cam.pixel(*action["pose0_position"]))
+    p1 = tuple(int(v) for v in cam.pixel(*action["pose1_position"]))
+    cv2.arrowedLine(img, p0, p1, (255, 255, 0), 1, cv2.LINE_AA, tipLength=0.08)
+    cv2.circle(img, p0, 4, _PICK, 1, cv2.LINE_AA)
+    cv2.circle(img, p1, 4, _PLACE, 1, cv2.LINE_AA)
+    cv2.putText(img, str(k + 1), (p1[0] + 5, p1[1] - 5), _FONT, 0.35, (255, 255, 0), 1, cv2.LINE_AA)
+
+
+def _row(tiles: list[np.ndarray], width: int) -> np.ndarray:
+    h = max(t.shape[0] for t in tiles)
+    row = np.full((h, width, 3), 255, np.uint8)
+    x = 0
+    for t in tiles:
+        if x + t.shape[1] > width:
+            break
+        row[: t.shape[0], x: x + t.shape[1]] = t
+        x += t.shape[1] + _PAD
+    return row
+
+
+def contact_sheet(row: dict) -> np.ndarray:
+    """An RGB image of the episode `row` (as read by vimagen.dataset)."""
+    width = 4 * 256 + 3 * _PAD
+    lines = [f"{row['episode_id']}  success={row['success']}  actions={len(row['actions'])}"]
+    lines += textwrap.wrap(row["prompt"], 110)
+    text = np.full((16 * len(lines) + 6, width, 3), 255, np.uint8)
+    for i, line in enumerate(lines):
+        cv2.putText(text, line, (4, 14 + 16 * i), _FONT, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    blocks = [text]
+    assets = [_label(image(a[f"rgb_{v}"]), f"{{{a['name']}}} {a['type']} {v}")
+              for a in row["prompt_assets"] for v in ("front", "top")]
+    for i in range(0, len(assets), 4):
+        blocks.append(_row(assets[i: i + 4], width))
+    for t, obs in enumerate(row["observations"]):
+        tiles = []
+        for view in ("front", "top"):
+            img = image(obs[f"rgb_{view}"]).copy()
+            if t < len(row["actions"]):
+                _draw_action(img, view, row["actions"][t], t)
+            tiles.append(_label(img, f"obs {t} {view}" + (f" -> action {t + 1}" if t < len(row["actions"]) else "")))
+        blocks.append(_row(tiles, width))
+    return np.vstack([np.vstack([b, np.full((_PAD, width, 3), 255, np.uint8)]) for b in blocks])
+
+
+def write_png(path: str | Path, rgb: np.ndarray) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    if not cv2.imwrite(str(tmp), rgb[:, :, ::-1]):
+        raise OSError(f"cannot write {path}")
+    tmp.replace(path)
