@@ -38,6 +38,10 @@ NOVEL_DRAGGED_SHAPES = ("letter R", "diamond", "hexagon", "round", "star")
 SEEN_BASES = ("bowl", "frame", "container", "square")
 NOVEL_BASES = ("pallet", "pan")
 ALL_TEXTURES = TEXTURES
+# VIMA's default pools where a level gives no texture sets (L3, L4): the first 24 textures of its declaration
+# order for dragged objects, the last 25 for bases.
+DEFAULT_DRAGGED_TEXTURES = TEXTURES[: len(TEXTURES) // 2]
+DEFAULT_BASE_TEXTURES = TEXTURES[len(TEXTURES) // 2:]
 
 
 @dataclass(frozen=True)
@@ -64,7 +68,7 @@ def pools(partition: str) -> Pools:
     if partition == "L2":
         return Pools(partition, SEEN_DRAGGED_SHAPES, SEEN_BASES, TEXTURE_SET_2, TEXTURE_SET_1)
     if partition == "L3":
-        return Pools(partition, NOVEL_DRAGGED_SHAPES, NOVEL_BASES, ALL_TEXTURES, ALL_TEXTURES)
+        return Pools(partition, NOVEL_DRAGGED_SHAPES, NOVEL_BASES, DEFAULT_DRAGGED_TEXTURES, DEFAULT_BASE_TEXTURES)
     # L4: novel tasks over the full pools.
     return Pools(partition, SEEN_DRAGGED_SHAPES + NOVEL_DRAGGED_SHAPES, SEEN_BASES + NOVEL_BASES,
-                 ALL_TEXTURES, ALL_TEXTURES)
+                 DEFAULT_DRAGGED_TEXTURES, DEFAULT_BASE_TEXTURES)

@@ -18,9 +18,12 @@ Frames and conventions (at scale 1):
   planar (u, v), normalised over the bounding box, so textures also stand upright in the top view; walls take
   (perimeter fraction, height fraction).
 
-Sizes follow VIMA-Bench's object encyclopedia: a dragged shape with VIMA scale factor k has a footprint of
-0.08 k m (its longer side) and a height of 0.02 k m. Files are deterministic (same bytes on every run) and written
-atomically (temporary file in the same folder, then ``os.replace``), so parallel workers never see half a file.
+Sizes are what VIMA-Bench renders, not the larger size_range of its object encyclopedia, which it only uses to
+reserve room when placing objects (kept here as ``VIMA_NOMINAL_SIZE``): a dragged shape of VIMA scale factor k is
+about 0.06 k m across (0.108 m for the letters' k = 1.8) and 0.018 k m thick; the frame is 0.18 m, not 0.225 m.
+Files are deterministic (same bytes on every run) and written atomically (temporary file in the same folder, then
+``os.replace``), so parallel workers never see half a file. PyBullet adds a 1 mm collision margin around every
+convex piece, so a body rests about 1 mm above its support.
 """
 
 from __future__ import annotations
@@ -182,7 +185,7 @@ def _corner(u0: float, v0: float, s: float, cu: int, cv: int, c: float) -> np.nd
 
 
 def _letter_a():
-    w, hw, top = 0.9, 0.2, 0.16  # width, horizontal width of a leg, flat apex width
+    w, hw, top = 0.875, 0.2, 0.16  # width, horizontal width of a leg, flat apex width
     cx = w / 2
     vb, vt = 0.2, 0.38  # crossbar bottom and top
 
@@ -267,13 +270,13 @@ def _letter_v():
 
 
 def _cross():
-    t = 1 / 3  # arm width as a fraction of the span
-    parts = [_rect(0, t, 1, 2 * t), _rect(t, 2 * t, 2 * t, 1), _rect(t, 0, 2 * t, t)]
+    t = 0.25  # VIMA's plus sign is fat: arms half as wide as the span
+    parts = [_rect(0, t, 1, 1 - t), _rect(t, 1 - t, 1 - t, 1), _rect(t, 0, 1 - t, t)]
     return parts, parts
 
 
 def _diamond():
-    parts = [_poly((0, -0.5), (0.35, 0), (0, 0.5), (-0.35, 0))]  # rhombus, long diagonal along v (world x)
+    parts = [_poly((0, -0.5), (0.4, 0), (0, 0.5), (-0.4, 0))]  # rhombus 5:4, long diagonal along v (world x)
     return parts, parts
 
 
@@ -327,14 +330,14 @@ def _heart():
 
 
 def _l_block():
-    t = 0.4  # arm thickness as a fraction of the arm length
+    t = 0.3  # arm thickness as a fraction of the arm length
     parts = [_rect(0, 0, t, 1), _rect(t, 0, 1, t)]
     return parts, parts
 
 
 def _ring():
     """An annulus: 48 sectors for the look, 16 trapezoid sectors for physics."""
-    r_out, r_in = 1.0, 0.55
+    r_out, r_in = 1.0, 0.42
 
     def sectors(n):
         o, i = _regular(n, r_out, 0.0), _regular(n, r_in, 0.0)
@@ -352,26 +355,33 @@ def _square_block():
     return parts, parts
 
 
-# name: (builder, VIMA scale factor k -> footprint 0.08 k, height 0.02 k)
-_DRAGGED: dict[str, tuple[Callable, float]] = {
-    "letter A": (_letter_a, 1.8),
-    "letter E": (_letter_e, 1.8),
-    "letter G": (_letter_g, 1.8),
-    "letter M": (_letter_m, 1.7),
-    "letter R": (_letter_r, 1.8),
-    "letter T": (_letter_t, 1.8),
-    "letter V": (_letter_v, 1.8),
-    "cross": (_cross, 1.6),
-    "diamond": (_diamond, 1.6),
-    "triangle": (_triangle, 1.6),
-    "flower": (_flower, 1.8),
-    "heart": (_heart, 1.8),
-    "hexagon": (_hexagon, 1.8),  # VIMA's size range spans k = 1.6-1.8; its mesh is scaled by 1.8
-    "pentagon": (_pentagon, 1.8),
-    "L-shaped block": (_l_block, 1.6),
-    "ring": (_ring, 1.6),
-    "round": (_round, 1.6),
-    "star": (_star, 1.8),
+# VIMA-Bench scales its kit meshes (about 20 units across and 20 units thick) by 0.003 k in x, y and by
+# 0.001 k / 1.1 in z, for a shape of scale factor k: they render about 0.06 k across and 0.018 k thick. Its
+# size_range (0.08 k x 0.08 k x 0.02 k) is only the room it reserves when placing them (see VIMA_NOMINAL_SIZE).
+_KIT_UNIT_XY = 0.003
+_KIT_UNIT_Z = 0.001 / 1.1
+_KIT_THICKNESS_UNITS = 20
+
+# name: (builder, VIMA scale factor k, longer side of the footprint in VIMA mesh units)
+_DRAGGED: dict[str, tuple[Callable, float, float]] = {
+    "letter A": (_letter_a, 1.8, 19),  # VIMA's letters are 19 units tall
+    "letter E": (_letter_e, 1.8, 19),
+    "letter G": (_letter_g, 1.8, 19),
+    "letter M": (_letter_m, 1.7, 19),
+    "letter R": (_letter_r, 1.8, 19),
+    "letter T": (_letter_t, 1.8, 19),
+    "letter V": (_letter_v, 1.8, 19),
+    "cross": (_cross, 1.6, 20),
+    "diamond": (_diamond, 1.6, 25),  # 25 x 20 units
+    "triangle": (_triangle, 1.6, 20),
+    "flower": (_flower, 1.8, 20),
+    "heart": (_heart, 1.8, 20),
+    "hexagon": (_hexagon, 1.8, 20),  # VIMA's size range spans k = 1.6-1.8; its mesh is scaled by 1.8
+    "pentagon": (_pentagon, 1.8, 20),
+    "L-shaped block": (_l_block, 1.6, 20),
+    "ring": (_ring, 1.6, 20),
+    "round": (_round, 1.6, 20),
+    "star": (_star, 1.8, 20),
 }
 
 # name: (footprint x, footprint y, height, mass); VIMA's block and shorter block weigh 0.01 kg, its small block
@@ -386,9 +396,9 @@ _BOXES: dict[str, tuple[float, float, float, float]] = {
 
 def _outline(name: str) -> _Outline:
     if name in _DRAGGED:
-        build, k = _DRAGGED[name]
+        build, k, units = _DRAGGED[name]
         visual, collision = build()
-        footprint, height = 0.08 * k, 0.02 * k
+        footprint, height = _KIT_UNIT_XY * k * units, _KIT_UNIT_Z * k * _KIT_THICKNESS_UNITS
     else:
         sx, sy, height, _ = _BOXES[name]
         visual, collision = _square_block()
@@ -620,8 +630,8 @@ def _pan(collision: bool) -> list[_Solid]:
 
 
 def _container(collision: bool) -> list[_Solid]:
-    """An open box 0.16 x 0.16 x 0.05 (VIMA: 0.15-0.17 square, walls 0.05 high): a floor and four walls."""
-    a, h, t = 0.08, 0.05, 0.004
+    """An open box 0.16 x 0.16 x 0.045 (VIMA: 0.15-0.17 square, walls 0.05 / 1.1 high): a floor and four walls."""
+    a, h, t = 0.08, 0.045, 0.004
     z0, z1 = -h / 2, h / 2
     return [
         _box(-a, -a, a, a, z0, z0 + t),  # floor
@@ -643,8 +653,8 @@ _FLAT = 0.002  # thickness of the flat markers (VIMA draws them 1-2 mm thick)
 
 
 def _frame(collision: bool) -> list[_Solid]:
-    """VIMA's zone: a 0.225 m square outline with a thin (1/20 of its width) border."""
-    return _border(0.225, 0.225, 0.011, _FLAT)
+    """VIMA's zone: a 0.18 m square outline with a 9 mm border (VIMA reserves 0.225 m for it when placing)."""
+    return _border(0.18, 0.18, 0.009, _FLAT)
 
 
 def _square(collision: bool) -> list[_Solid]:
@@ -739,6 +749,16 @@ def _make_specs() -> dict[str, ShapeSpec]:
 
 
 SHAPES: dict[str, ShapeSpec] = _make_specs()
+
+# VIMA-Bench's size_range for each shape: the extent it reserves when it samples a free spot (and the "size" it
+# records), larger than what it renders for kit shapes and the frame. Dragged shapes: (0.08 k, 0.08 k, 0.02 k).
+VIMA_NOMINAL_SIZE: dict[str, tuple[float, float, float]] = {
+    **{name: (round(0.08 * k, 6), round(0.08 * k, 6), round(0.02 * k, 6)) for name, (_, k, _) in _DRAGGED.items()},
+    "block": (0.07, 0.07, 0.07), "shorter block": (0.07, 0.07, 0.03), "small block": (0.03, 0.03, 0.03),
+    "bowl": (0.17, 0.17, 0.0), "frame": (0.225, 0.225, 0.0), "container": (0.16, 0.16, 0.05),  # 0.15-0.17
+    "square": (0.2, 0.04, 0.001), "pallet": (0.21, 0.175, 0.035), "pan": (0.16, 0.24, 0.03),
+    "three-sided rectangle": (0.2, 0.2, 0.0), "line": (0.25, 0.04, 0.001),
+}
 
 
 # ============================================================================ files

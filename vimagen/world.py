@@ -29,8 +29,7 @@ TIME_STEP = 1.0 / 240.0
 PLANE_ID, TABLE_ID = 0, 1  # body ids after reset, also their segmentation values
 NO_OBJECT = 255  # segmentation value of pixels showing nothing (object assets' background)
 
-_TABLE_RGBA = (0.25, 0.25, 0.25, 1.0)
-_PLANE_RGBA = (0.55, 0.55, 0.52, 1.0)
+_TABLE_RGBA = (0.2, 0.2, 0.2, 1.0)
 _LIGHT = dict(lightDirection=(1.0, 0.4, 2.0), lightAmbientCoeff=0.6, lightDiffuseCoeff=0.45,
               lightSpecularCoeff=0.05, shadow=0)
 
@@ -45,7 +44,7 @@ class _Body:
 class World:
     """PyBullet scene of one episode. Every object is registered with its ObjectInfo."""
 
-    def __init__(self, asset_cache_size: int = 1024):
+    def __init__(self, asset_cache_size: int = 256):
         self.bc = _connect()
         self._studio: BulletClient | None = None  # second client for lone-object renders
         self._asset_cache: OrderedDict = OrderedDict()
@@ -63,9 +62,10 @@ class World:
         bc.setPhysicsEngineParameter(numSolverIterations=20, deterministicOverlappingPairs=1)
         self.bodies.clear()
         self._textures.clear()
+        # As in VIMA the plane has no visual: beyond the workspace the images show white (segmentation 255).
         plane = bc.createMultiBody(
             0, bc.createCollisionShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01)),
-            bc.createVisualShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01), rgbaColor=_PLANE_RGBA), (0, 0, -0.0115))
+            bc.createVisualShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01), rgbaColor=(1, 1, 1, 0)), (0, 0, -0.0115))
         half = ((X_BOUNDS[1] - X_BOUNDS[0]) / 2, (Y_BOUNDS[1] - Y_BOUNDS[0]) / 2, 0.0005)
         table = bc.createMultiBody(
             0, bc.createCollisionShape(p.GEOM_BOX, halfExtents=half),

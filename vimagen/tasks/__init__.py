@@ -1,5 +1,11 @@
-"""Task registry: importing this package registers every task module."""
+"""Task registry: importing this package imports every task module in it, and each registers itself."""
+import importlib
+import pkgutil
+
 from .base import TASKS, PlaceGoal, SceneError, Task, register_task
-from . import follow_order, rotate, sweep_without_exceeding, visual_manipulation  # noqa: F401  (registration)
+
+for _module in sorted(m.name for m in pkgutil.iter_modules(__path__)):
+    if _module != "base":
+        importlib.import_module(f"{__name__}.{_module}")
 
 __all__ = ["TASKS", "PlaceGoal", "SceneError", "Task", "register_task"]
