@@ -1,29 +1,30 @@
 """Procedural geometry for VIMA-Bench's 29 object shapes, written once as OBJ files and cached on disk.
 
-Every mesh is generated here from a few numbers per shape; no mesh of VIMA-Bench is used. A shape gives two files
-in ``cache_dir()``: ``<slug>.obj``, the visual mesh (v, vt, vn, triangles; one mesh that takes one texture), and
-``<slug>_collision.obj``, one ``o`` block per convex piece (PyBullet turns each block into one convex hull of a
-compound shape, so concave outlines and receptacles keep their holes). One file serves every size: callers pass
-``meshScale = size / spec.size`` to PyBullet.
+Every mesh is generated here from a few numbers per shape; no mesh of VIMA-Bench is used. A shape gives two
+files in ``cache_dir()``: ``<slug>.obj``, the visual mesh (v, vt, vn, triangles; one mesh that takes one
+texture), and ``<slug>_collision.obj``, one ``o`` block per convex piece (PyBullet turns each block into one
+convex hull of a compound shape, so concave outlines and receptacles keep their holes). One file serves every
+size: callers pass ``meshScale = size / spec.size`` to PyBullet.
 
 Frames and conventions (at scale 1):
 - z is centred: the mesh spans z in [-h/2, h/2], so an object resting on the table has its origin at z = h/2.
-- Dragged objects and boxes have their area centroid (their centre of mass at uniform density) at the origin and
-  are rotationally symmetric about it. Their bounding box has the extents of ``spec.size`` but is centred on the
-  origin only where the shape is symmetric (a triangle's box sits 18 mm off, an L-block's 14 mm).
-- Bases and sweep parts are fixed (mass 0): their origin is the centre of what they receive (the pan's dish, the
-  centre line square of the three-sided rectangle), not their bounding-box centre.
-- Flat outlines are drawn in a 2D frame with u = right and v = up, which maps to world y = u and x = -v: the top
-  camera shows +y to the right and +x downward, so letters read upright there. Caps are textured with that same
-  planar (u, v), normalised over the bounding box, so textures also stand upright in the top view; walls take
-  (perimeter fraction, height fraction).
+- Dragged objects and boxes have their area centroid (their centre of mass at uniform density) at the origin,
+  so symmetric shapes also turn onto themselves about it. Their bounding box has the extents of ``spec.size``
+  but is centred on the origin only for centrally symmetric shapes (a triangle's box centre is 14 mm off, an
+  L-block's 14 mm in x and in y, a heart's 10 mm, a letter's up to 7 mm).
+- Bases and sweep parts are fixed (mass 0): their origin is the centre of what they receive (the pan's dish,
+  the centre line square of the three-sided rectangle), not their bounding-box centre.
+- Flat outlines are drawn in a 2D frame with u = right and v = up, which maps to world y = u and x = -v: the
+  top camera shows +y to the right and +x downward, so letters read upright there. Caps are textured with that
+  same planar (u, v), normalised over the bounding box, so textures also stand upright in the top view; walls
+  take (perimeter fraction, height fraction).
 
 Sizes are what VIMA-Bench renders, not the larger size_range of its object encyclopedia, which it only uses to
-reserve room when placing objects (kept here as ``VIMA_NOMINAL_SIZE``): a dragged shape of VIMA scale factor k is
-about 0.06 k m across (0.108 m for the letters' k = 1.8) and 0.018 k m thick; the frame is 0.18 m, not 0.225 m.
-Files are deterministic (same bytes on every run) and written atomically (temporary file in the same folder, then
-``os.replace``), so parallel workers never see half a file. PyBullet adds a 1 mm collision margin around every
-convex piece, so a body rests about 1 mm above its support.
+reserve room when placing objects (kept here as ``VIMA_NOMINAL_SIZE``): a dragged shape of VIMA scale factor k
+is about 0.06 k m across (0.108 m for the letters' k = 1.8) and 0.018 k m thick; the frame is 0.18 m, not
+0.225 m. Files are deterministic (same bytes on every run) and written atomically (temporary file in the same
+folder, then ``os.replace``), so parallel workers never see half a file. PyBullet adds a 1 mm collision margin
+around every convex piece, so a body rests about 1 mm above its support.
 """
 
 from __future__ import annotations
@@ -32,10 +33,10 @@ import math
 import os
 import tempfile
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -71,7 +72,7 @@ class ShapeAsset:
 
 @dataclass
 class _Solid:
-    """A closed convex polyhedron: vertices (n, 3) and faces as index loops, counter-clockwise from outside."""
+    """A closed convex polyhedron: vertices (n, 3) and faces as index loops, CCW seen from outside."""
 
     verts: np.ndarray
     faces: list[tuple[int, ...]]
@@ -81,8 +82,8 @@ class _Solid:
 class _Outline:
     """A flat shape to extrude: convex parts (CCW (u, v) polygons) that tile the outline without overlap.
 
-    `visual` tiles the outline exactly; `collision` are the physics pieces (often the same polygons, coarser for
-    round shapes). The outline itself (with holes) is found as the part edges that no other part shares.
+    `visual` tiles the outline exactly; `collision` are the physics pieces (often the same polygons, coarser
+    for round shapes). The outline itself (with holes) is found as the part edges that no other part shares.
     """
 
     visual: list[np.ndarray]
@@ -130,7 +131,7 @@ def _mirror_u(poly: np.ndarray, axis: float = 0.0) -> np.ndarray:
 
 
 def _rot90(poly: np.ndarray, k: int) -> np.ndarray:
-    """Rotate by k quarter turns about the origin, exactly (no trigonometry, so shared edges stay bit-equal)."""
+    """Rotate by k quarter turns about the origin exactly (no trigonometry: shared edges stay bit-equal)."""
     out = poly.copy()
     for _ in range(k % 4):
         out = np.stack([-out[:, 1], out[:, 0]], axis=1)
@@ -158,11 +159,11 @@ def _drop_collinear(poly: np.ndarray, eps: float = 1e-12) -> np.ndarray:
     return np.array(keep)
 
 
-# ============================================================================ dragged shapes (outlines in u, v)
+# ====================================================================== dragged shapes (outlines in u, v)
 #
-# Each function returns (visual parts, collision parts) in arbitrary units; `_outline` scales them so the longer
-# side of the bounding box is the VIMA footprint. Parts are convex, CCW, and tile the shape without overlap;
-# a vertex of one part may lie on the edge of another (T-junctions are split when the outline is traced).
+# Each function returns (visual parts, collision parts) in arbitrary units; `_outline` scales them so the
+# longer side of the bounding box is the VIMA footprint. Parts are convex, CCW, and tile the shape without
+# overlap; a vertex of one part may lie on the edge of another (T-junctions are split when tracing outlines).
 
 _STROKE = 0.2  # letter stroke width, in units of the letter height
 _CHAMFER = 0.1  # cut on the outer corners of round letter parts (G, R), so they do not look like boxes
@@ -316,7 +317,7 @@ def _flower():
 
 
 def _heart():
-    """Two lobes and a point. Each half is the convex hull of a lobe circle (cut at the centre line) and the tip."""
+    """Two lobes and a point; each half is the convex hull of a lobe (cut at the centre line) and the tip."""
     r, c, tip = 1.0, 0.8, -2.4  # lobe radius, lobe centre offset from the centre line, tip height
     centre = np.array([c, 0.0])
     to_tip = np.array([0.0, tip]) - centre
@@ -357,7 +358,7 @@ def _square_block():
 
 # VIMA-Bench scales its kit meshes (about 20 units across and 20 units thick) by 0.003 k in x, y and by
 # 0.001 k / 1.1 in z, for a shape of scale factor k: they render about 0.06 k across and 0.018 k thick. Its
-# size_range (0.08 k x 0.08 k x 0.02 k) is only the room it reserves when placing them (see VIMA_NOMINAL_SIZE).
+# size_range (0.08 k x 0.08 k x 0.02 k) is only the room it reserves when placing them (VIMA_NOMINAL_SIZE).
 _KIT_UNIT_XY = 0.003
 _KIT_UNIT_Z = 0.001 / 1.1
 _KIT_THICKNESS_UNITS = 20
@@ -384,9 +385,9 @@ _DRAGGED: dict[str, tuple[Callable, float, float]] = {
     "star": (_star, 1.8, 20),
 }
 
-# name: (footprint x, footprint y, height, mass); VIMA's block and shorter block weigh 0.01 kg, its small block
-# 0.001 kg: we use the dragged objects' 0.1 kg for the two blocks (they are picked and stacked like them) and
-# 0.01 kg for the swept small block (light, yet not so light that the solver jitters against the spatula).
+# name: (footprint x, footprint y, height, mass). VIMA's block and shorter block weigh 0.01 kg, its small
+# block 0.001 kg: we give the two blocks the dragged objects' 0.1 kg (they are picked and stacked like them)
+# and the swept small block 0.01 kg (light, yet not so light that the solver jitters against the spatula).
 _BOXES: dict[str, tuple[float, float, float, float]] = {
     "block": (0.07, 0.07, 0.07, 0.1),
     "shorter block": (0.07, 0.07, 0.03, 0.1),
@@ -407,7 +408,7 @@ def _outline(name: str) -> _Outline:
 
 
 def _place_outline(outline: _Outline, name: str) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Scale to the footprint, move the area centroid to the origin, turn (u, v) into world (x, y) = (-v, u)."""
+    """Scale to the footprint, put the area centroid at the origin, turn (u, v) into world (-v, u)."""
     pts = np.vstack(outline.visual)
     extent = pts.max(axis=0) - pts.min(axis=0)
     if name in _BOXES:  # boxes: scale each axis (world x = -v, y = u)
@@ -447,7 +448,7 @@ def _snap(polys: list[np.ndarray], eps: float) -> list[np.ndarray]:
 def _refine(polys: list[np.ndarray], eps: float = 1e-9) -> tuple[list[np.ndarray], list[tuple]]:
     """Split every part edge at the vertices of other parts lying on it (T-junctions).
 
-    Returns the refined parts and the outline: the directed sub-edges (a, b) that no other part runs as (b, a).
+    Returns the refined parts and the outline: the directed sub-edges (a, b) no other part runs as (b, a).
     Because parts are CCW, outline edges run CCW around the shape and clockwise around its holes.
     """
     polys = _snap(polys, eps)
@@ -562,8 +563,9 @@ def _box(x0: float, y0: float, x1: float, y1: float, z0: float, z1: float) -> _S
 def _solids_visual(solids: list[_Solid]) -> list[tuple]:
     """Visual triangles of a union of convex solids: every face of every solid, flat shaded.
 
-    Faces where two solids touch stay in the mesh; they are hidden inside and cost little. Faces facing up or
-    down get the planar top-view mapping; walls get (horizontal position along the wall's axis, height fraction).
+    Faces where two solids touch stay in the mesh; they are hidden inside and cost little. Faces that look
+    mostly up or down get the planar top-view mapping (as the caps of flat shapes); walls get (position along
+    the wall's main horizontal axis, height fraction).
     """
     allv = np.vstack([s.verts for s in solids])
     lo, hi = allv.min(axis=0), allv.max(axis=0)
@@ -574,9 +576,10 @@ def _solids_visual(solids: list[_Solid]) -> list[tuple]:
             normal = np.zeros(3)
             for i in range(len(pts)):  # Newell's method: robust for any planar polygon
                 a, b = pts[i], pts[(i + 1) % len(pts)]
-                normal += (a[1] - b[1]) * (a[2] + b[2]), (a[2] - b[2]) * (a[0] + b[0]), (a[0] - b[0]) * (a[1] + b[1])
+                normal += ((a[1] - b[1]) * (a[2] + b[2]), (a[2] - b[2]) * (a[0] + b[0]),
+                           (a[0] - b[0]) * (a[1] + b[1]))
             normal /= np.linalg.norm(normal)
-            if abs(normal[2]) > 0.7:
+            if abs(normal[2]) > 0.5:  # floors, decks and the bowl's flared inside: the top-view mapping
                 uv = _cap_uv(pts[:, :2], lo[:2], hi[:2])
             else:
                 axis = 1 if abs(normal[0]) >= abs(normal[1]) else 0
@@ -600,7 +603,7 @@ def _sector_wall(a0: float, a1: float, r_out, z0: float, z1: float, thickness: f
 
 def _round_dish(radius_top: float, radius_bottom: float, height: float, wall: float, floor: float,
                 sectors: int) -> list[_Solid]:
-    """Floor plate plus a ring of flared wall sectors (bowl, pan). The floor's rim meets the wall's inner face."""
+    """Floor plate and a ring of flared wall sectors (bowl, pan); the floor's rim meets the walls' inside."""
     z0, z1 = -height / 2, height / 2
 
     def r_out(z):
@@ -630,13 +633,13 @@ def _pan(collision: bool) -> list[_Solid]:
 
 
 def _container(collision: bool) -> list[_Solid]:
-    """An open box 0.16 x 0.16 x 0.045 (VIMA: 0.15-0.17 square, walls 0.05 / 1.1 high): a floor and four walls."""
+    """An open box 0.16 x 0.16 x 0.045 (VIMA: 0.15-0.17 square, walls 0.05 / 1.1 high): floor and 4 walls."""
     a, h, t = 0.08, 0.045, 0.004
     z0, z1 = -h / 2, h / 2
     return [
         _box(-a, -a, a, a, z0, z0 + t),  # floor
         _box(-a, a - t, a, a, z0 + t, z1), _box(-a, -a, a, -a + t, z0 + t, z1),  # walls at +-y, full length
-        _box(a - t, -a + t, a, a - t, z0 + t, z1), _box(-a, -a + t, -a + t, a - t, z0 + t, z1),  # +-x, between
+        _box(a - t, -a + t, a, a - t, z0 + t, z1), _box(-a, -a + t, -a + t, a - t, z0 + t, z1),  # +-x
     ]
 
 
@@ -645,7 +648,8 @@ def _border(outer_x: float, outer_y: float, width: float, height: float) -> list
     ax, ay, z0, z1 = outer_x / 2, outer_y / 2, -height / 2, height / 2
     return [
         _box(-ax, ay - width, ax, ay, z0, z1), _box(-ax, -ay, ax, -ay + width, z0, z1),
-        _box(ax - width, -ay + width, ax, ay - width, z0, z1), _box(-ax, -ay + width, -ax + width, ay - width, z0, z1),
+        _box(ax - width, -ay + width, ax, ay - width, z0, z1),
+        _box(-ax, -ay + width, -ax + width, ay - width, z0, z1),
     ]
 
 
@@ -663,7 +667,7 @@ def _square(collision: bool) -> list[_Solid]:
 
 
 def _pallet(collision: bool) -> list[_Solid]:
-    """0.21 x 0.175 x 0.035: five top boards (slats, along y) on three stringers (along x) on three bottom boards."""
+    """0.21 x 0.175 x 0.035: five top slats (along y) on three stringers (along x) on three bottom boards."""
     sx, sy, h = 0.21, 0.175, 0.035
     board, gap, deck = 0.034, 0.01, 0.008
     z0, z1 = -h / 2, h / 2
@@ -682,8 +686,8 @@ def _three_sided_rectangle(collision: bool) -> list[_Solid]:
     """The sweep zone: three 0.04 m bands on three sides of a 0.2 m square, OPEN TOWARD +y (as VIMA's).
 
     The origin is the centre of the 0.2 m centre-line square, so the box spans x in [-0.12, 0.12] and
-    y in [-0.12, 0.10]. VIMA gives the zone no collision at all; ours has flat 2 mm pieces, which a pushed block
-    rides over; make the body non-colliding to match VIMA exactly.
+    y in [-0.12, 0.10]. VIMA gives the zone no collision at all; ours has flat 2 mm pieces, which a pushed
+    block rides over; make the body non-colliding to match VIMA exactly.
     """
     b, w, z = 0.1, 0.04, _FLAT / 2
     return [
@@ -693,7 +697,7 @@ def _three_sided_rectangle(collision: bool) -> list[_Solid]:
 
 
 def _line(collision: bool) -> list[_Solid]:
-    """The sweep constraint: a flat bar 0.25 m along x, 0.04 m wide (VIMA's size; it has no collision there)."""
+    """The sweep constraint: a flat bar 0.25 m along x, 0.04 m wide (VIMA's size; no collision there)."""
     return [_box(-0.125, -0.02, 0.125, 0.02, -_FLAT / 2, _FLAT / 2)]
 
 
@@ -713,22 +717,25 @@ _SYMMETRY = {
     "cross": math.pi, "diamond": math.pi, "triangle": 2 * math.pi / 3, "flower": math.pi / 2,
     "hexagon": math.pi / 3, "pentagon": 2 * math.pi / 5, "star": 2 * math.pi / 5,
     "ring": CIRCULAR_SYMMETRY, "round": CIRCULAR_SYMMETRY,
-    "block": math.pi / 2, "shorter block": math.pi / 2, "small block": math.pi / 2,  # VIMA writes pi/4 (a bug)
+    # VIMA writes pi/4 for the blocks (a known bug)
+    "block": math.pi / 2, "shorter block": math.pi / 2, "small block": math.pi / 2,
 }
-_PROFILE = {"block": "square-like", "shorter block": "square-like", "ring": "circle-like", "round": "circle-like"}
+_PROFILE = {"block": "square-like", "shorter block": "square-like",
+            "ring": "circle-like", "round": "circle-like"}
 
 
 # ============================================================================ registry
 
 
-@lru_cache(maxsize=None)
+@cache
 def _geometry(name: str) -> _Geometry:
     if name in _SOLIDS:
         build = _SOLIDS[name][0]
         return _Geometry(_solids_visual(build(False)), build(True))
-    visual, collision = _place_outline(_outline(name), name)
-    h = _outline(name).height
-    return _Geometry(_extrude(visual, h), [_prism(p, -h / 2, h / 2) for p in collision])
+    outline = _outline(name)
+    visual, collision = _place_outline(outline, name)
+    h = outline.height
+    return _Geometry(_extrude(visual, h), [_prism(poly, -h / 2, h / 2) for poly in collision])
 
 
 def _extent(geometry: _Geometry) -> tuple[float, float, float]:
@@ -742,7 +749,8 @@ def _make_specs() -> dict[str, ShapeSpec]:
         specs[name] = ShapeSpec(name, "dragged", _extent(_geometry(name)), _SYMMETRY.get(name, NO_SYMMETRY),
                                 _PROFILE.get(name), 0.1)
     for name, (_, _, _, mass) in _BOXES.items():
-        specs[name] = ShapeSpec(name, "box", _extent(_geometry(name)), _SYMMETRY[name], _PROFILE.get(name), mass)
+        specs[name] = ShapeSpec(name, "box", _extent(_geometry(name)), _SYMMETRY[name],
+                                _PROFILE.get(name), mass)
     for name, (_, category, symmetry, profile) in _SOLIDS.items():
         specs[name] = ShapeSpec(name, category, _extent(_geometry(name)), symmetry, profile, 0.0)
     return specs
@@ -750,10 +758,11 @@ def _make_specs() -> dict[str, ShapeSpec]:
 
 SHAPES: dict[str, ShapeSpec] = _make_specs()
 
-# VIMA-Bench's size_range for each shape: the extent it reserves when it samples a free spot (and the "size" it
-# records), larger than what it renders for kit shapes and the frame. Dragged shapes: (0.08 k, 0.08 k, 0.02 k).
+# VIMA-Bench's size_range for each shape: the extent it reserves when it samples a free spot (and the "size"
+# it records), larger than what it renders for kit shapes and the frame. Dragged: (0.08 k, 0.08 k, 0.02 k).
 VIMA_NOMINAL_SIZE: dict[str, tuple[float, float, float]] = {
-    **{name: (round(0.08 * k, 6), round(0.08 * k, 6), round(0.02 * k, 6)) for name, (_, k, _) in _DRAGGED.items()},
+    **{name: (round(0.08 * k, 6), round(0.08 * k, 6), round(0.02 * k, 6))
+       for name, (_, k, _) in _DRAGGED.items()},
     "block": (0.07, 0.07, 0.07), "shorter block": (0.07, 0.07, 0.03), "small block": (0.03, 0.03, 0.03),
     "bowl": (0.17, 0.17, 0.0), "frame": (0.225, 0.225, 0.0), "container": (0.16, 0.16, 0.05),  # 0.15-0.17
     "square": (0.2, 0.04, 0.001), "pallet": (0.21, 0.175, 0.035), "pan": (0.16, 0.24, 0.03),
@@ -765,7 +774,8 @@ VIMA_NOMINAL_SIZE: dict[str, tuple[float, float, float]] = {
 
 
 def cache_dir() -> Path:
-    """Folder of the shape files: ``$VIMAGEN_CACHE`` (default ``~/.cache/vimagen``) + ``/assets/v1/shapes``."""
+    """Folder of the shape files: ``$VIMAGEN_CACHE`` (default ``~/.cache/vimagen``) + ``/assets/v1/shapes``
+    (the version is ``ASSET_VERSION``)."""
     root = os.environ.get("VIMAGEN_CACHE") or Path.home() / ".cache" / "vimagen"
     return Path(root) / "assets" / f"v{ASSET_VERSION}" / "shapes"
 
@@ -835,7 +845,7 @@ def _spec(name: str) -> ShapeSpec:
     return SHAPES[name]
 
 
-@lru_cache(maxsize=None)
+@cache
 def shape_asset(name: str) -> ShapeAsset:
     """The files of `name` in ``cache_dir()``, generated on first use.
 

@@ -19,6 +19,7 @@ import numpy as np
 from ..effectors import SPATULA, SPATULA_HALF_EXTENTS
 from ..records import Action, PromptAsset, Status
 from ..shapes import SHAPES
+from ..world import X_BOUNDS, Y_BOUNDS
 from .base import SceneError, Task, register_task
 
 DET_COUNT = {"any": 1, "one": 1, "two": 2, "three": 3}
@@ -86,6 +87,8 @@ class SweepWithoutExceeding(Task):
             if len(placed) == count:
                 break
             xy = np.array(corner) + self.rng.random(2) * spread
+            if not (X_BOUNDS[0] + 0.02 < xy[0] < X_BOUNDS[1] - 0.02 and Y_BOUNDS[0] + 0.02 < xy[1] < Y_BOUNDS[1] - 0.02):
+                continue  # VIMA rejects spots outside the workspace too
             if all(np.linalg.norm(xy - self.world.xy(o.obj_id)) > 0.045 for o in placed):
                 placed.append(self.spawn("small block", texture, role, position=tuple(map(float, xy))))
         if len(placed) < count:
