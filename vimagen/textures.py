@@ -116,9 +116,15 @@ def is_dark(name: str) -> bool:
     return name.startswith(DARK_PREFIX) and name[len(DARK_PREFIX) :] in DARKENABLE_TEXTURES
 
 
+# VIMA's neutral grey: the colour of prompt images that must not give an object's texture away (novel_adj,
+# novel_noun). Not one of the 49 and never drawn for a scene object.
+NEUTRAL_TEXTURE = "gray"
+NEUTRAL_RGB = (186, 176, 172)
+
+
 def is_known(name: str) -> bool:
-    """Whether ``name`` is one of the 49 textures or the dark variant of one that has it."""
-    return name in TEXTURES or is_dark(name)
+    """Whether ``name`` is one of the 49 textures, the dark variant of one that has it, or the neutral grey."""
+    return name in TEXTURES or is_dark(name) or name == NEUTRAL_TEXTURE
 
 
 def _check_known(name: str) -> None:
@@ -384,6 +390,8 @@ _PICTURE_DRAWERS = {
 def _draw(name: str) -> np.ndarray:
     """Float RGB image of one of the 49 (light) textures."""
     rng = np.random.default_rng(zlib.crc32(name.encode()))
+    if name == NEUTRAL_TEXTURE:
+        return _rgb_image(NEUTRAL_RGB)
     if name in PLAIN_COLOURS:
         return _plain(name)
     if name in STRIPES:

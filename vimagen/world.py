@@ -106,6 +106,11 @@ class World:
         self.bodies[body] = _Body(info, scale3, mass)
         return info
 
+    def remove_object(self, obj_id: int) -> None:
+        """Take an object out again (objects that appear only in a prompt picture)."""
+        self.bc.removeBody(obj_id)
+        del self.bodies[obj_id]
+
     @property
     def objects(self) -> list[ObjectInfo]:
         return [b.info for b in self.bodies.values()]
@@ -215,16 +220,19 @@ class World:
         rgb_t, seg_t = self.render(CAMERAS["top"])
         return Observation(rgb_f, rgb_t, seg_f, seg_t)
 
-    def render_object_asset(self, info: ObjectInfo, display_scale: float = 1.0) -> Observation:
+    def render_object_asset(self, info: ObjectInfo, display_scale: float = 1.0, texture: str | None = None,
+                            scale: tuple[float, float, float] | None = None) -> Observation:
         """The object alone, centred in the workspace at yaw 0, on white, seen by both cameras.
 
-        `display_scale` enlarges it in the picture (tiny objects such as the sweeps' small blocks)."""
-        scale = self.bodies[info.obj_id].scale if info.obj_id in self.bodies else \
-            tuple(s / n for s, n in zip(info.size, shapes.SHAPES[info.shape].size))
-        key = (info.shape, info.texture, tuple(float(k * display_scale) for k in scale))
+        `display_scale` enlarges it in the picture (tiny objects such as the sweeps' small blocks); `texture` and
+        `scale` show it in another texture (e.g. the neutral grey) or size than its own."""
+        if scale is None:
+            scale = self.bodies[info.obj_id].scale if info.obj_id in self.bodies else \
+                tuple(s / n for s, n in zip(info.size, shapes.SHAPES[info.shape].size))
+        key = (info.shape, texture or info.texture, tuple(float(k * display_scale) for k in scale))
         cached = self._asset_cache.get(key)
         if cached is None:
-            cached = self._render_lone(info.shape, info.texture, key[2])
+            cached = self._render_lone(*key)
             self._asset_cache[key] = cached
             if len(self._asset_cache) > self._asset_cache_size:
                 self._asset_cache.popitem(last=False)

@@ -9,19 +9,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
 
-from .. import shapes
 from .. import world as world_module
-from ..cameras import CAMERAS
 from ..partitions import Pools
-from ..records import ObjectInfo, Observation, Pose, PromptAsset
+from ..records import ObjectInfo, Pose, PromptAsset
 from ..shapes import SHAPES
-from ..textures import DARKENABLE_TEXTURES, dark_name, light_name
+from ..textures import DARKENABLE_TEXTURES, NEUTRAL_TEXTURE, dark_name, light_name
 from .base import SceneError, Task
 
 GROUP = "novel concept grounding"
@@ -31,8 +27,6 @@ NOVEL_NOUNS = ("dax", "blicket", "wug", "zup")
 ADJECTIVE_TYPES = (("shorter", "taller"), ("lighter color", "darker color"))
 SHORT_RATIO = (0.3, 0.4)  # z scale of the short object; the tall one gets this + TALL_EXTRA
 TALL_EXTRA = 2.0
-NEUTRAL_TEXTURE = "gray"
-NEUTRAL_RGBA = (186 / 255, 176 / 255, 172 / 255, 1.0)
 # Partitions that give the novel tasks VIMA's default pools (no texture kwargs in its eval configs).
 DEFAULT_POOL_PARTITIONS = ("L3", "L4")
 SPAWN_TRIES = 60
@@ -187,45 +181,10 @@ def vima_failure(task: Task) -> str | None:
 
 
 # ------------------------------------------------------------------ neutral grey prompt images
-_studio: tuple[int, object] | None = None  # (process id, client): a forked worker makes its own
-_neutral_cache: dict = {}
-
-
-def neutral_asset(name: str, info: ObjectInfo, scale=(1.0, 1.0, 1.0)) -> PromptAsset:
+def neutral_asset(task: Task, name: str, info: ObjectInfo, scale=(1.0, 1.0, 1.0)) -> PromptAsset:
     """Object prompt image of `info`'s shape at `scale` in neutral grey, listed with texture "gray"."""
     scale3 = tuple(float(k) for k in scale)
-    key = (info.shape, scale3)
-    if key not in _neutral_cache:
-        _neutral_cache[key] = _render_neutral(info.shape, scale3)
-    (rgb_f, mask_f), (rgb_t, mask_t) = _neutral_cache[key]
-    image = Observation(rgb_f.copy(), rgb_t.copy(), _segm(mask_f, info.obj_id), _segm(mask_t, info.obj_id))
+    image = task.world.render_object_asset(info, texture=NEUTRAL_TEXTURE, scale=scale3)
     size = tuple(float(a * k) for a, k in zip(SHAPES[info.shape].size, scale3))
     shown = dataclasses.replace(info, texture=NEUTRAL_TEXTURE, size=size)
     return PromptAsset(name, "object", image, [shown])
-
-
-def _render_neutral(shape: str, scale3: tuple[float, float, float]):
-    global _studio
-    if _studio is None or _studio[0] != os.getpid():
-        _studio = (os.getpid(), world_module._connect())
-    st = _studio[1]
-    st.resetSimulation()
-    asset = shapes.shape_asset(shape)
-    vis = st.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=scale3)
-    height = asset.spec.size[2] * scale3[2]
-    body = st.createMultiBody(0, -1, vis, (*world_module.WORKSPACE_CENTRE, height / 2))
-    st.changeVisualShape(body, -1, rgbaColor=NEUTRAL_RGBA)
-    out = []
-    for cam in (CAMERAS["front"], CAMERAS["top"]):
-        rgb, seg = world_module._render(st, cam)
-        mask = seg == body
-        rgb[~mask] = 255
-        rgb.flags.writeable = False
-        out.append((rgb, mask))
-    return out
-
-
-def _segm(mask: np.ndarray, obj_id: int) -> np.ndarray:
-    segm = np.full(mask.shape, world_module.NO_OBJECT, dtype=np.uint8)
-    segm[mask] = obj_id
-    return segm

@@ -131,12 +131,6 @@ def spawn_at(task: Task, shape: str, texture: str, role: str, pose) -> ObjectInf
 
 
 
-def remove_object(world, obj_id: int) -> None:
-    """Take a body out of the world again (objects that exist only in a prompt picture)."""
-    world.bc.removeBody(obj_id)
-    del world.bodies[obj_id]
-
-
 # ======================================================================= rearrange, rearrange_then_restore
 
 REARRANGE_COUNTS, REARRANGE_COUNT_P = (1, 2, 3), (0.4, 0.4, 0.2)

@@ -62,8 +62,8 @@ class NovelAdj(Task):
         for i, (holder, less) in enumerate(demo_infos(self, adj, pools, N_SUPPORTS), 1):
             assets += [self.object_asset(f"demo_blicker_obj_{i}", holder),
                        self.object_asset(f"demo_less_blicker_obj_{i}", less)]
-        assets += [neutral_asset("dragged_obj", dragged),
-                   neutral_asset("base_obj", base)]
+        assets += [neutral_asset(self, "dragged_obj", dragged),
+                   neutral_asset(self, "base_obj", base)]
         self.info = {"novel_adj": adj.word, "adjective": adj.meaning, "adv": adj.adv,
                      "short_ratio": adj.short_ratio}
         return self.prompt(adj), assets

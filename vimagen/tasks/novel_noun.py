@@ -42,8 +42,8 @@ class NovelNoun(Task):
         definitions, dragged_noun, base_noun = noun_definitions(self, "dragged_obj_1")
         self.info = {"novel_name_dragged_obj": dragged_noun, "novel_name_base_obj": base_noun}
         prompt = f"{definitions} Put a {dragged_noun} into a {base_noun}."
-        return prompt, [neutral_asset("dragged_obj_1", dragged),
-                        neutral_asset("base_obj", base)]
+        return prompt, [neutral_asset(self, "dragged_obj_1", dragged),
+                        neutral_asset(self, "base_obj", base)]
 
     def failure(self):
         return vima_failure(self)

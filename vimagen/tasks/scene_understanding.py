@@ -12,7 +12,7 @@ Success Conditions: the dragged object within 0.10 m of the base centre; failure
 """
 from __future__ import annotations
 
-from ._scenes import POSE_ATTEMPTS, GoalTask, clearance, far_from, remove_object, sample_pose, spawn_at
+from ._scenes import POSE_ATTEMPTS, GoalTask, clearance, far_from, sample_pose, spawn_at
 from .base import PlaceGoal, SceneError, register_task
 
 HOLLOW_BASES = ("frame", "square")  # VIMA's hollow rule applies to these bases only in this task
@@ -81,7 +81,7 @@ class SceneUnderstanding(GoalTask):
         texture = self.choice([t for t in all_textures if t != dragged.texture])
         extra = spawn_at(self, shape, texture, "scene distractor", sample_pose(self, shape))
         asset = self.scene_asset("scene", objects=[dragged, extra])
-        remove_object(w, extra.obj_id)
+        w.remove_object(extra.obj_id)
         for i, pose in saved.items():
             w.bc.resetBasePositionAndOrientation(i, pose.position, pose.rotation)
         return asset

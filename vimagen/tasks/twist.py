@@ -73,8 +73,7 @@ class Twist(Task):
             for name, yaw in ((f"before_twist_{i}", theta), (f"after_twist_{i}", theta - turn)):
                 assets.append(self.scene_asset(name, {demo.obj_id: (x, y, yaw)}, objects=[demo],
                                                only=[demo.obj_id]))
-            w.bc.removeBody(demo.obj_id)
-            del w.bodies[demo.obj_id]
+            w.remove_object(demo.obj_id)
         return assets
 
     def oracle(self):
