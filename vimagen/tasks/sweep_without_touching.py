@@ -12,27 +12,16 @@ many blocks are in, or a swept block leaves the workspace.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from ..records import Action, PromptAsset, Status
-from ..shapes import SHAPES
+from ..records import Action
+from ._sweep import SweepTask
 from .base import register_task
-from .sweep_without_exceeding import (
-    BORN_CORNERS,
-    DET_COUNT,
-    FLAT,
-    SWEPT_SCALE_IN_PROMPT,
-    SweepWithoutExceeding,
-)
 
 BASE_XY = (0.39, 0.0)
 ZONE_DEPTH, ZONE_WIDTH = 0.2 * 0.86, 0.2 * 1.5  # VIMA's rectangle, x by y (centre line of its bands)
 LINE_LENGTH, LINE_WIDTH = 0.25 * 0.75, 0.04  # "easy" difficulty shortens the line to 3/4
 LINE_X = BASE_XY[0] + ZONE_DEPTH / 2 + LINE_WIDTH / 2  # just outside the opening
-SPREAD = 0.18  # both piles scatter over 0.18 m squares
-PATH_STEP = 0.005  # spacing (m) of the positions checked along a block's path during a push
 # The oracle's route: a block in front of the line goes out to a side lane, down the lane past the line, then
 # sideways into the zone, to one of a few slots that keep later blocks' paths clear of earlier ones.
 LANE_Y = 0.19375
@@ -44,75 +33,16 @@ SLOT_DEPTH = (0.0, 0.06, 0.11)  # |y| of the slots, deepest first
 
 
 @register_task
-class SweepWithoutTouching(SweepWithoutExceeding):
+class SweepWithoutTouching(SweepTask):
     name = "sweep_without_touching"
     template = "Sweep {det} {swept_obj} into {bounds} without touching {constraint}."
     max_steps = 14
 
-    def reset(self):
-        p, rng, w = self.pools, self.rng, self.world
-        count = int(rng.choice([1, 2, 3], p=[0.5, 0.25, 0.25]))
-        swept_texture = self.choice(p.dragged_textures)
-        distractor_texture = self.choice([t for t in p.dragged_textures if t != swept_texture])
-        base_texture = self.choice(p.base_textures)
-        line_texture = self.choice([t for t in p.base_textures if t != base_texture])
-        rect_spec, line_spec = SHAPES["three-sided rectangle"], SHAPES["line"]
-        # Our rectangle opens toward +y; turned by -90 degrees its local x runs along world y, opening to +x.
-        rect_scale = (ZONE_WIDTH / 0.2, ZONE_DEPTH / 0.2, FLAT / rect_spec.size[2])
-        base = w.add_object("three-sided rectangle", base_texture, (*BASE_XY, FLAT / 2), yaw=-math.pi / 2,
-                            scale=rect_scale, role="base")
-        long_axis = 1 if line_spec.size[1] >= line_spec.size[0] else 0
-        line_scale = [FLAT / line_spec.size[2]] * 3
-        line_scale[long_axis] = LINE_LENGTH / line_spec.size[long_axis]
-        line_scale[1 - long_axis] = LINE_WIDTH / line_spec.size[1 - long_axis]
-        line = w.add_object("line", line_texture, (LINE_X, BASE_XY[1], FLAT / 2), scale=tuple(line_scale),
-                            yaw=0.0 if long_axis == 1 else math.pi / 2, role="constraint")
-        for marking in (base, line):  # floor markings, as in VIMA: blocks and the spatula pass over them
-            w.bc.setCollisionFilterGroupMask(marking.obj_id, -1, 0, 0)
-        self.line_box = (LINE_X - LINE_WIDTH / 2, LINE_X + LINE_WIDTH / 2, -LINE_LENGTH / 2, LINE_LENGTH / 2)
-        self.zone = (BASE_XY[0] - ZONE_DEPTH / 2, BASE_XY[0] + ZONE_DEPTH / 2, -ZONE_WIDTH / 2,
-                     ZONE_WIDTH / 2)
-        corners = [BORN_CORNERS[i] for i in rng.permutation(2)]
-        swept = self._scatter(count, swept_texture, corners[0], SPREAD, "dragged")
-        self.distractors = self._scatter(count, distractor_texture, corners[1], SPREAD, "distractor")
-        det = self.choice([d for d, k in DET_COUNT.items() if k <= count] + ["all"])
-        self.swept = [o.obj_id for o in swept]
-        self.target_count = DET_COUNT.get(det, count)
-        self.info = {"det": det, "num_swept": count, "target_count": self.target_count}
-        self._touched = False
-        self._rest = {}
-        swept_image = w.render_object_asset(swept[0], display_scale=SWEPT_SCALE_IN_PROMPT)
-        swept_asset = PromptAsset("swept_obj", "object", swept_image, [swept[0]])
-        prompt = self.template.replace("{det}", det)
-        return prompt, [swept_asset, self.object_asset("bounds", base), self.object_asset("constraint", line)]
-
-    # ---------------------------------------------------------------- checks
-    def after_action(self, action, moved):
-        """Did a swept block touch the line on its way? Its corners are followed along a straight path from
-        where it rested before the push to where it rests now (VIMA checks during the motion)."""
-        for obj_id, before in self._rest.items():
-            after = self._corners(obj_id)
-            travel = float(np.abs(after - before).max())
-            for t in np.linspace(0.0, 1.0, max(2, math.ceil(travel / PATH_STEP) + 1)):
-                if self._inside((1 - t) * before + t * after, self.line_box).any():
-                    self._touched = True
-                    return
-
-    def evaluate(self) -> Status:
-        w = self.world
-        self._rest = {i: self._corners(i) for i in self.swept}
-        for obj_id in self.swept:
-            if self._touched or self._inside(self._rest[obj_id], self.line_box).any():
-                return Status(False, "a swept block touched the line")
-            if not w.in_workspace(obj_id):
-                return Status(False, "a swept block left the workspace")
-        for obj in self.distractors:
-            if self._inside(self._corners(obj.obj_id), self.zone).any():
-                return Status(False, "a distractor block entered the zone")
-        n_in = sum(self.in_zone(i) for i in self.swept)
-        if n_in > self.target_count:
-            return Status(False, f"{n_in} blocks in the zone, {self.target_count} asked")
-        return Status(n_in == self.target_count)
+    def place_markings(self, base_texture, line_texture):
+        base = self.add_rectangle(base_texture, BASE_XY, ZONE_DEPTH, ZONE_WIDTH)
+        line = self.add_line(line_texture, (LINE_X, BASE_XY[1]), LINE_LENGTH, LINE_WIDTH)
+        self.zone = (BASE_XY[0] - ZONE_DEPTH / 2, BASE_XY[0] + ZONE_DEPTH / 2, -ZONE_WIDTH / 2, ZONE_WIDTH / 2)
+        return base, line
 
     # ---------------------------------------------------------------- oracle
     def oracle(self) -> Action:
