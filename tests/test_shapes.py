@@ -139,9 +139,10 @@ def test_unknown_name_lists_valid_names():
 
 def test_cache_dir_follows_env(monkeypatch, tmp_path):
     monkeypatch.setenv("VIMAGEN_CACHE", str(tmp_path))
-    assert shapes.cache_dir() == tmp_path / "assets" / f"v{shapes.ASSET_VERSION}" / "shapes"
+    version = f"v{shapes.ASSET_VERSION}-{shapes._SOURCE_HASH}"
+    assert shapes.cache_dir() == tmp_path / "assets" / version / "shapes"
     monkeypatch.delenv("VIMAGEN_CACHE")
-    default = Path.home() / ".cache" / "vimagen" / "assets" / f"v{shapes.ASSET_VERSION}" / "shapes"
+    default = Path.home() / ".cache" / "vimagen" / "assets" / version / "shapes"
     assert shapes.cache_dir() == default
 
 

@@ -1,18 +1,14 @@
 """The `vimagen` command line."""
 from __future__ import annotations
 
-import shlex
-import sys
 import time
 from pathlib import Path
 
 import typer
+from rich import box
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
 from rich.table import Table
-from rich.text import Text
 
-from . import GENERATOR_VERSION
 from .partitions import DEFAULT_SEED, PARTITION_TASKS, PARTITIONS, check_partition
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -47,15 +43,6 @@ def parse_tasks(spec: str, partition: str) -> tuple[str, ...]:
     return names
 
 
-class _RateColumn(ProgressColumn):
-    def render(self, task) -> Text:
-        done, elapsed = task.fields.get("tried", 0), task.elapsed or 0.0
-        ok = task.completed
-        rate = f"{ok / elapsed:5.1f} ep/s" if elapsed > 0 else "  -  ep/s"
-        success = f"{100 * ok / done:5.1f}% ok" if done else "   -  ok"
-        return Text(f"{rate}  {success}")
-
-
 @app.command()
 def tasks() -> None:
     """List the registered tasks: group, end effector, step budget, partitions and prompt template."""
@@ -73,70 +60,124 @@ def tasks() -> None:
 @app.command()
 def generate(
     tasks: str = typer.Option("all", help="Comma list of task names, or 'all' (every task of the partition)."),
-    n: int = typer.Option(100, help="Total number of successful episodes, spread evenly over the tasks."),
+    n: int = typer.Option(100, help="Total number of successful episodes, spread evenly over the tasks "
+                                     "(the first n % tasks, in the order given, get one more)."),
     seed: int = typer.Option(None, help="First seed (default: 0 for train, 200000 for L1-L4)."),
     partition: str = typer.Option("train", help="train, L1, L2, L3 or L4."),
-    out: Path = typer.Option(Path("data/vima"), help="Output directory (must not exist yet)."),
+    out: Path = typer.Option(Path("data/vima"), help="Output directory. The same command again resumes an "
+                                                     "interrupted run; other options are refused."),
+    workers: int = typer.Option(None, help="Worker processes, each with its own PyBullet world (default: every "
+                                           "core); with --backend ray, the CPUs of the local Ray it starts."),
+    backend: str = typer.Option("local", help="local (worker processes) or ray (Ray tasks; the ray extra)."),
+    ray_address: str = typer.Option(None, help="Ray cluster to run on (default: start a local Ray)."),
+    shard_index: int = typer.Option(0, help="Which part of a job split with --num-shards this run makes "
+                                            "(e.g. $SLURM_ARRAY_TASK_ID)."),
+    num_shards: int = typer.Option(1, help="Split the job into this many independent runs; `vimagen merge` "
+                                           "joins their outputs."),
+    unit_size: int = typer.Option(50, help="Episodes per shard (this decides the seeds, like --seed)."),
+    overwrite: bool = typer.Option(False, help="Replace an output made with other options."),
 ) -> None:
-    """Run the oracle and record successful episodes as Parquet shards."""
-    from .generate import UnitResult, plan, run_unit
-    from .recorder import GenerationConfig, write_json_atomic
-    from .world import World
+    """Run the oracle and record successful episodes as Parquet shards, in parallel and resumably."""
+    from .backends import make_backend
+    from .generate import GenerationError, Job, run_job
+    from .manifest import load_manifest
+    from .progress import GenerationProgress
+    from .recorder import GenerationConfig
 
     try:
         check_partition(partition)
         names = parse_tasks(tasks, partition)
         if n < 1:
             raise UsageError(f"--n must be at least 1 (got {n})")
-        if out.exists() and (not out.is_dir() or any(out.iterdir())):
-            raise UsageError(f"output {out} already exists; choose another --out or remove it")
+        job = Job(GenerationConfig(names, partition, n, DEFAULT_SEED[partition] if seed is None else seed),
+                  unit_size, shard_index, num_shards)
+        runner = make_backend(backend, workers, ray_address)
     except (UsageError, ValueError) as err:
         fail(str(err))
-    config = GenerationConfig(names, partition, n, DEFAULT_SEED[partition] if seed is None else seed)
-    units = plan(config)
-    out.mkdir(parents=True, exist_ok=True)
-    results: list[UnitResult] = []
+    display = GenerationProgress(console, job)
     t0 = time.perf_counter()
-    world = World()
-    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), _RateColumn(),
-               TimeRemainingColumn())
-    with Progress(*columns, console=console, transient=False) as progress:
-        bar = progress.add_task("episodes", total=n, tried=0)
+    already: list[bool] = []
 
-        def tick(success: bool) -> None:
-            progress.update(bar, advance=1 if success else 0,
-                            tried=progress.tasks[bar].fields["tried"] + 1)
+    def start(manifest) -> None:
+        already.append(manifest.complete)
+        display.start(manifest)
 
-        for unit in units:
-            progress.update(bar, description=unit.task)
-            results.append(run_unit(unit, out, config, world, on_episode=tick))
-        progress.update(bar, description="episodes")
-    world.close()
-    meta = summarize(config, results, time.perf_counter() - t0)
-    write_json_atomic(out / "meta.json", meta)
-    tried = sum(r.seeds_tried for r in results)
-    console.print(f"wrote {meta['episodes']} episodes ({meta['actions']} actions) to {out} in "
-                  f"{meta['seconds']:.1f} s; oracle success {100 * meta['episodes'] / max(tried, 1):.1f}%")
+    try:
+        try:
+            manifest = run_job(out, job, runner, overwrite, on_start=start, on_event=display.event)
+        finally:
+            display.stop()
+    except ValueError as err:
+        fail(str(err))
+    except GenerationError as err:
+        fail(f"{err}; finished units are kept: run the same command again to resume", code=1)
+    except KeyboardInterrupt:
+        try:
+            kept = load_manifest(out)
+            what = f"with {kept.episodes} episodes in {len(kept.units)} of {kept.units_planned} shards"
+        except ValueError:
+            what = "before the first shard"
+        fail(f"interrupted {what}; run the same command again to resume", code=130)
+    tried = sum(r.seeds_tried for r in manifest.units.values())
+    part = f" (shard {shard_index} of {num_shards}: `vimagen merge` joins them)" if num_shards > 1 else ""
+    done = "was already complete: nothing to do" if already[0] else \
+        f"this run took {time.perf_counter() - t0:.1f} s"
+    console.print(f"{out} holds {manifest.episodes} episodes ({manifest.actions} actions){part}; {done}; "
+                  f"oracle success {100 * manifest.episodes / max(tried, 1):.1f}%")
 
 
-def summarize(config, results, seconds: float) -> dict:
-    per_task: dict[str, dict] = {}
-    for r in results:
-        t = per_task.setdefault(r.unit.task, {"episodes": 0, "actions": 0, "seeds_tried": 0, "failures": []})
-        t["episodes"] += r.episodes
-        t["actions"] += r.actions
-        t["seeds_tried"] += r.seeds_tried
-        t["failures"] += [{"seed": s, "reason": why} for s, why in r.failures]
-    return {
-        "generator_version": GENERATOR_VERSION,
-        "config": config.to_dict(),
-        "command": " ".join(shlex.quote(a) for a in ["vimagen", *sys.argv[1:]]),
-        "episodes": sum(r.episodes for r in results),
-        "actions": sum(r.actions for r in results),
-        "seconds": round(seconds, 3),
-        "tasks": per_task,
-        "shards": sorted(r.unit.shard_name for r in results),
-    }
+@app.command()
+def stats(dataset: Path = typer.Argument(..., help="A generated dataset directory.")) -> None:
+    """Episodes and actions per task and partition, oracle successes and failures, sizes."""
+    from .stats import COLUMNS, dataset_stats, rows
+
+    try:
+        result = dataset_stats(dataset)
+    except FileNotFoundError as err:
+        fail(str(err))
+    table = Table(title=str(dataset), box=box.SIMPLE_HEAD, pad_edge=False)
+    for col in COLUMNS:
+        table.add_column(col, justify="left" if col in ("task", "partition") else "right", no_wrap=True)
+    for i, row in enumerate(rows(result)):
+        table.add_row(*row, end_section=i == len(result.groups) - 1)
+    (console if console.is_terminal else Console(width=140)).print(table)  # pipes and files get every column
+    m = result.manifest
+    if m is not None:
+        state = "complete" if m.complete else f"incomplete: {len(m.units)} of {m.units_planned} shards"
+        console.print(f"{state}; made by: {m.command}", highlight=False, soft_wrap=True)
+    for reason, count in result.total().reasons.most_common(5):
+        console.print(f"  failure x{count}: {reason}", highlight=False)
+
+
+@app.command()
+def validate(dataset: Path = typer.Argument(..., help="A generated (or converted) dataset directory.")) -> None:
+    """Check every shard (schema, images, T+1 observations, actions in the workspace) and the manifest."""
+    from .validate import validate as check
+
+    if not dataset.is_dir():
+        fail(f"dataset {dataset} does not exist")
+    problems = check(dataset)
+    for problem in problems:
+        err_console.print(problem, highlight=False, soft_wrap=True, markup=False)
+    if problems:
+        fail(f"{dataset}: {len(problems)} problem{'s' if len(problems) > 1 else ''}", code=1)
+    console.print(f"{dataset}: valid")
+
+
+@app.command()
+def merge(
+    out: Path = typer.Argument(..., help="The merged dataset directory (must not exist yet)."),
+    inputs: list[Path] = typer.Argument(..., help="The outputs of every --shard-index of one command."),
+) -> None:
+    """Join the outputs of one job split with --shard-index/--num-shards into one dataset."""
+    from .merge import merge as join
+
+    try:
+        manifest = join(out, inputs)
+    except ValueError as err:
+        fail(str(err))
+    console.print(f"merged {len(inputs)} outputs into {out}: {manifest.episodes} episodes in "
+                  f"{len(manifest.units)} shards")
 
 
 @app.command()
@@ -155,6 +196,13 @@ def show(
         fail(str(err))
     write_png(out, contact_sheet(row))
     console.print(f"wrote {out} ({row['episode_id']}: {len(row['actions'])} actions)")
+
+
+# Conversion commands live with the converters; their modules import nothing heavy until a command runs.
+from converters.cli import convert as _convert, export as _export  # noqa: E402
+
+app.command("convert")(_convert)
+app.command("export")(_export)
 
 
 def main() -> None:  # pragma: no cover

@@ -29,6 +29,7 @@ around every convex piece, so a body rests about 1 mm above its support.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import tempfile
@@ -41,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 ASSET_VERSION = 1
+_SOURCE_HASH = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]
 
 NO_SYMMETRY = 2 * math.pi
 # Round things look the same at every yaw. A small positive period (1 degree) keeps "yaw modulo symmetry"
@@ -774,10 +776,11 @@ VIMA_NOMINAL_SIZE: dict[str, tuple[float, float, float]] = {
 
 
 def cache_dir() -> Path:
-    """Folder of the shape files: ``$VIMAGEN_CACHE`` (default ``~/.cache/vimagen``) + ``/assets/v1/shapes``
-    (the version is ``ASSET_VERSION``)."""
+    """Folder of the generated files: ``$VIMAGEN_CACHE`` (default ``~/.cache/vimagen``) +
+    ``/assets/v<ASSET_VERSION>-<hash of this module's source>/shapes``. The hash means a changed drawing never meets
+    files an older version of this code left behind."""
     root = os.environ.get("VIMAGEN_CACHE") or Path.home() / ".cache" / "vimagen"
-    return Path(root) / "assets" / f"v{ASSET_VERSION}" / "shapes"
+    return Path(root) / "assets" / f"v{ASSET_VERSION}-{_SOURCE_HASH}" / "shapes"
 
 
 def _num(x: float) -> str:

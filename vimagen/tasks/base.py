@@ -19,6 +19,9 @@ from ..shapes import SHAPES
 from ..world import World
 
 ROTATION_TOLERANCE = math.radians(15)
+PICK_MARGIN = 0.006  # metres around a pick point that must also lie on the object
+_RING = np.array([[0.0, 0.0]] + [[PICK_MARGIN * math.cos(a), PICK_MARGIN * math.sin(a)]
+                                 for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)])
 TASKS: dict[str, type[Task]] = {}
 
 
@@ -141,18 +144,19 @@ class Task:
                       obj_id=obj_id)
 
     def pick_point(self, obj_id: int) -> np.ndarray:
-        """The point of the object's top surface nearest its centre that a ray from above hits first."""
+        """The point of the object's top surface nearest its centre where a ray from above, and the rays on a
+        ring of PICK_MARGIN around it, all hit the object first. The margin keeps the pick on the object when a
+        policy's answer rounds the point to the nearest image pixel (about 4 mm)."""
         w = self.world
         lo, hi = w.bc.getAABB(obj_id)
         centre = w.xy(obj_id)
-        g = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], 9), np.linspace(lo[1], hi[1], 9)), -1).reshape(-1, 2)
-        g = g[np.argsort(np.linalg.norm(g - centre, axis=1), kind="stable")]
-        g = np.vstack([centre[None], g])
-        hits = w.bc.rayTestBatch([(x, y, 1.0) for x, y in g], [(x, y, -0.05) for x, y in g])
-        for xy, hit in zip(g, hits):
-            if hit[0] == obj_id:
-                return xy
-        return centre
+        g = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], 15), np.linspace(lo[1], hi[1], 15)), -1).reshape(-1, 2)
+        g = np.vstack([centre[None], g[np.argsort(np.linalg.norm(g - centre, axis=1), kind="stable")]])
+        rays = (g[:, None, :] + _RING[None, :, :]).reshape(-1, 2)
+        hits = w.bc.rayTestBatch([(x, y, 1.0) for x, y in rays], [(x, y, -0.05) for x, y in rays])
+        on_object = np.array([h[0] == obj_id for h in hits]).reshape(len(g), len(_RING))
+        score = on_object.sum(axis=1)
+        return g[int(np.argmax(score))]  # the first point (nearest the centre) with the best score
 
     # ------------------------------------------------------- scene helpers
     def choice(self, options, size: int | None = None, replace: bool = False):

@@ -1,0 +1,58 @@
+"""One recorded action as LLaRA's text: the object moved, its start and end in image coordinates, the turn."""
+
+from __future__ import annotations
+
+import math
+import re
+
+from vimagen.records import Action, quaternion_yaw
+
+from .episodes import DatasetError, EpisodeRecord, ObjectName
+from .geometry import position_to_image
+from .templates import ACTION
+
+_OBJECT_TEXT = re.compile(r"<p>.+?</p>")
+
+
+def rotation_degrees(action: Action) -> int:
+    """LLaRA's turn of an action: z Euler angle of pose1 minus that of pose0, in degrees, truncated to int.
+
+    Counter-clockwise seen from above is positive; the text writes its negative (clockwise degrees).
+    """
+    start, end = quaternion_yaw(action.pose0_rotation), quaternion_yaw(action.pose1_rotation)
+    return int(math.degrees(end) - math.degrees(start))
+
+
+def action_text(action: Action, obj: ObjectName | None, end_effector: str) -> str:
+    """ "Pick up the <p>..</p> at <b>(x0, y0)</b>, rotate <r>[r]</r> degrees, and drop it at <b>(x1, y1)</b>."
+    (or the sweep sentence). `obj` None writes "object", as LLaRA's evaluation does for its own history."""
+    x0, y0 = position_to_image(*action.pose0_position)
+    x1, y1 = position_to_image(*action.pose1_position)
+    # The spatula never turns: VIMA records identity rotations for sweeps, so LLaRA's sweeps all read [0].
+    rot = 0 if end_effector == "spatula" else -rotation_degrees(action)
+    name = obj.text if obj is not None else "object"
+    return ACTION[end_effector].format(obj=name, x0=x0, y0=y0, rot=rot, x1=x1, y1=y1)
+
+
+def moved_object(episode: EpisodeRecord, step: int) -> ObjectName:
+    """The object action `step` moved: the one the oracle recorded (actions[step].obj_id)."""
+    obj = episode.object(episode.actions[step].obj_id)
+    if obj is None:
+        raise DatasetError(
+            f"episode {episode.key}: action {step} names object {episode.actions[step].obj_id}, which "
+            "is not among the episode's objects; regenerate the dataset with a recorder that keeps "
+            "actions[i].obj_id"
+        )
+    return obj
+
+
+def episode_action_texts(episode: EpisodeRecord) -> list[str]:
+    """The text of every action of the episode, each naming the object it moved."""
+    return [
+        action_text(a, moved_object(episode, i), episode.end_effector) for i, a in enumerate(episode.actions)
+    ]
+
+
+def anonymise(text: str) -> str:
+    """History form of an action text: every "<p>...</p>" becomes the word "object"."""
+    return _OBJECT_TEXT.sub("object", text)

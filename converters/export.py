@@ -1,0 +1,139 @@
+"""Exports of a conversion to the layouts trainers read.
+
+- llara: LLaRA's JSON list of {"id", "image": [paths], "conversations"} and the image files it names, relative
+  to the export directory (LLaVA's --image_folder): "<episode>/rgb_front/<t>.jpg" for observations (JPEG, as
+  VIMA stored its frames) and "<episode>/rgb_front/a_<name>.png" for prompt assets (PNG, as LLaRA unpacked
+  them).
+- internvl: InternVL's fine-tuning data: a meta JSON ({name: {"root", "annotation", "data_augment",
+  "repeat_time", "length"}}), one JSONL line per sample with "<image>" placeholders (LLaRA's "<imageK>" tokens
+  are rewritten; their order must be the images' order), and the same image files under images/.
+The export is built in a temporary directory and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyarrow.parquet as pq
+
+from .convert import KIND, read_meta
+from .episodes import ConvertError
+
+JPEG_QUALITY = 75  # PIL's default, with which VIMA saved its frames
+EXPORTS = ("llara", "internvl")
+_TOKEN = re.compile(r"<image(\d+)>")
+
+
+def write_file(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(data)
+
+
+def image_file_bytes(png: bytes, name: str) -> bytes:
+    """The file content for `name`: the PNG itself, or a JPEG made from it for a .jpg name."""
+    if not name.endswith(".jpg"):
+        return png
+    image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    if not ok:
+        raise RuntimeError(f"JPEG encoding failed for {name}")
+    return buf.tobytes()
+
+
+def conversion_shards(conv: Path) -> tuple[dict, list[Path]]:
+    """meta and shards of a complete conversion directory. Raises ConvertError."""
+    meta = read_meta(conv / "meta.json") if conv.is_dir() else None
+    if meta is None or meta.get("kind") != KIND:
+        raise ConvertError(
+            f"{conv} is not a conversion (no meta.json with kind {KIND!r}); run `vimagen convert`"
+        )
+    if not meta.get("complete"):
+        raise ConvertError(f"conversion {conv} is incomplete; run the same `vimagen convert` command again")
+    return meta, [conv / name for name in meta["shards"]]
+
+
+def iter_rows(shards: list[Path]) -> Iterator[dict]:
+    for shard in shards:
+        for batch in pq.ParquetFile(shard).iter_batches(
+            batch_size=256, columns=["id", "images", "conversations"]
+        ):
+            yield from batch.to_pylist()
+
+
+def internvl_conversations(row: dict) -> list[dict]:
+    """LLaRA's "<imageK>" tokens as InternVL's "<image>"; they must appear in the images' order."""
+    convs = []
+    for turn in row["conversations"]:
+        found = [int(k) for k in _TOKEN.findall(turn["value"])]
+        if found and found != list(range(len(found))):
+            raise ConvertError(f"sample {row['id']}: image tokens {found} are not in the images' order")
+        convs.append({"from": turn["from"], "value": _TOKEN.sub("<image>", turn["value"])})
+    return convs
+
+
+def export_conversion(conv: str | Path, out: str | Path, target: str) -> int:
+    """Export conversion `conv` to directory `out` (must not exist) as `target`; returns the sample count."""
+    conv, out = Path(conv), Path(out)
+    if target not in EXPORTS:
+        raise ConvertError(f"unknown export {target!r}; choose one of {', '.join(EXPORTS)}")
+    meta, shards = conversion_shards(conv)
+    if out.exists():
+        raise ConvertError(f"export target {out} already exists; choose another --out or remove it")
+    out = out.resolve()
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    name = f"vimagen_{meta['format']}"
+    images_dir = tmp if target == "llara" else tmp / "images"
+    written: set[str] = set()
+    n = 0
+    try:
+        tmp.mkdir(parents=True)
+        listing = tmp / (f"{meta['format']}.json" if target == "llara" else f"{name}.jsonl")
+        with open(listing, "w") as f:
+            if target == "llara":
+                f.write("[\n")
+            for row in iter_rows(shards):
+                paths = [im["path"] for im in row["images"]]
+                for im in row["images"]:
+                    if im["path"] not in written:
+                        write_file(images_dir / im["path"], image_file_bytes(im["bytes"], im["path"]))
+                        written.add(im["path"])
+                if target == "llara":
+                    entry = {"id": row["id"], "image": paths, "conversations": row["conversations"]}
+                    f.write((",\n" if n else "") + json.dumps(entry))
+                else:
+                    entry = {
+                        "id": row["id"],
+                        "image": paths[0] if len(paths) == 1 else paths,
+                        "conversations": internvl_conversations(row),
+                    }
+                    if len(paths) == 1:
+                        entry.update(width=256, height=128)
+                    else:
+                        entry.update(width_list=[256] * len(paths), height_list=[128] * len(paths))
+                    f.write(json.dumps(entry) + "\n")
+                n += 1
+            if target == "llara":
+                f.write("\n]\n")
+        if target == "internvl":
+            internvl_meta = {
+                name: {
+                    "root": str(out / "images") + "/",
+                    "annotation": str(out / listing.name),
+                    "data_augment": False,
+                    "repeat_time": 1,
+                    "length": n,
+                }
+            }
+            (tmp / "internvl_meta.json").write_text(json.dumps(internvl_meta, indent=2) + "\n")
+        os.replace(tmp, out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    return n

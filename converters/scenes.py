@@ -1,0 +1,40 @@
+"""Detection text: which objects an image shows and where, in LLaRA's words."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from detectors import Detector
+
+from .episodes import ObjectName
+from .geometry import box_numbers, box_text
+
+
+@dataclass(frozen=True)
+class Located:
+    """An object and its LLaRA box numbers (cx, cy, w, h), normalised."""
+
+    obj: ObjectName
+    box: tuple[float, float, float, float]
+
+    @property
+    def text(self) -> str:
+        """ "<p>{texture} {shape}</p> at <b>(cx, cy), {w, h}</b>" (no final dot)."""
+        return f"{self.obj.text} at {box_text(self.box)}"
+
+
+def locate(detector: Detector, segm: np.ndarray, objects: list[ObjectName]) -> list[Located]:
+    """The objects the detector finds in the view, in the order given; objects not seen are left out."""
+    by_id = {o.obj_id: o for o in objects}
+    height, width = segm.shape
+    return [
+        Located(by_id[d.obj_id], box_numbers(d.box, width, height))
+        for d in detector.detect(segm, [o.obj_id for o in objects])
+    ]
+
+
+def scene_text(located: list[Located]) -> str:
+    """LLaRA's scene description: "<scene>" + one "... at <b>...</b>." line per object + "</scene>"."""
+    return "<scene>" + "\n".join(f"{item.text}." for item in located) + "</scene>"

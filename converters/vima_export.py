@@ -1,0 +1,125 @@
+"""Export recorded episodes in the layout of VIMA's released data set (VIMA-Data on Hugging Face).
+
+    <out>/<task>/<index:06d>/
+        rgb_front/<t>.jpg, rgb_top/<t>.jpg  frames 0..T (H x W x 3 JPEG)
+        obs.pkl         {"segm": {"front", "top"}: uint8 (T+1, 128, 256), "ee": int64 (T+1,)}
+        action.pkl      {"pose0_position": float32 (T, 2), "pose0_rotation": (T, 4), "pose1_position": (T, 2),
+                         "pose1_rotation": (T, 4)}
+        trajectory.pkl  meta info + "prompt", "prompt_assets", "steps", "success", "failure"
+    <out>/<task>/metadata.pkl  {"n_steps_min", "n_steps_max", "n_steps_mean", "seed_min", "seed_max"}
+
+Pickles hold plain Python and numpy values only. Episodes are numbered per task in dataset order. The whole
+export is built in a temporary directory and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import shutil
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from .episodes import ConvertError, decode_png, read_episodes, shard_paths
+from .export import image_file_bytes, write_file
+
+VIEWS = ("front", "top")
+ACTION_KEYS = ("pose0_position", "pose0_rotation", "pose1_position", "pose1_rotation")
+VIMA_EE = {"suction": 0, "spatula": 1}  # obs["ee"] values
+ACTION_BOUNDS = {
+    "low": np.array([0.25, -0.5], dtype=np.float32),
+    "high": np.array([0.75, 0.5], dtype=np.float32),
+}
+
+
+def _chw(png: bytes) -> np.ndarray:
+    return np.ascontiguousarray(decode_png(png).transpose(2, 0, 1))
+
+
+def _asset(asset: dict) -> dict:
+    infos = [
+        {"obj_id": int(o["obj_id"]), "obj_name": o["shape"], "obj_color": o["texture"]}
+        for o in asset["objects"]
+    ]
+    return {
+        "rgb": {v: _chw(asset[f"rgb_{v}"]["bytes"]) for v in VIEWS},
+        "segm": {
+            **{v: decode_png(asset[f"segm_{v}"]["bytes"]) for v in VIEWS},
+            # VIMA: one dict for an object placeholder, a list for a scene
+            "obj_info": infos if asset["type"] == "scene" else infos[0],
+        },
+        "placeholder_type": asset["type"],
+    }
+
+
+def episode_files(row: dict, end_effector: str, ee_index: int) -> dict[str, bytes]:
+    """The files of one episode folder, by relative name."""
+    files: dict[str, bytes] = {}
+    obs = row["observations"]
+    for v in VIEWS:
+        for t, o in enumerate(obs):
+            files[f"rgb_{v}/{t}.jpg"] = image_file_bytes(o[f"rgb_{v}"]["bytes"], ".jpg")
+    segm = {v: np.stack([decode_png(o[f"segm_{v}"]["bytes"]) for o in obs]) for v in VIEWS}
+    files["obs.pkl"] = pickle.dumps({"segm": segm, "ee": np.full(len(obs), ee_index, dtype=np.int64)})
+    actions = {
+        k: np.array([a[k] for a in row["actions"]], dtype=np.float32).reshape(len(row["actions"]), -1)
+        for k in ACTION_KEYS
+    }
+    files["action.pkl"] = pickle.dumps(actions)
+    trajectory = {
+        "end_effector_type": end_effector,
+        "n_objects": len(row["objects"]),
+        "difficulty": "easy",
+        "views": list(VIEWS),
+        "modalities": ["rgb", "segm"],
+        "seed": int(row["seed"]),
+        "action_bounds": {k: v.copy() for k, v in ACTION_BOUNDS.items()},
+        "robot_components": [],  # no arm is simulated
+        "obj_id_to_info": {
+            int(o["obj_id"]): {"obj_name": o["shape"], "texture_name": o["texture"]} for o in row["objects"]
+        },
+        "prompt": row["prompt"],
+        "prompt_assets": {a["name"]: _asset(a) for a in row["prompt_assets"]},
+        "steps": len(row["actions"]),
+        "success": bool(row["success"]),
+        "failure": not row["success"],
+    }
+    files["trajectory.pkl"] = pickle.dumps(trajectory)
+    return files
+
+
+def export_vima(dataset: str | Path, out: str | Path) -> int:
+    """Write every episode of `dataset` to `out` (must not exist) in VIMA's layout; returns the count."""
+    shards = shard_paths(dataset)
+    out = Path(out)
+    if out.exists():
+        raise ConvertError(f"export target {out} already exists; choose another --out or remove it")
+    out = out.resolve()
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    stats: dict[str, dict] = defaultdict(lambda: {"steps": [], "seeds": []})
+    try:
+        tmp.mkdir(parents=True)
+        for shard in shards:
+            for ep in read_episodes(shard, full=True):
+                task = stats[ep.task]
+                folder = tmp / ep.task / f"{len(task['steps']):06d}"
+                for name, data in episode_files(ep.row, ep.end_effector, VIMA_EE[ep.end_effector]).items():
+                    write_file(folder / name, data)
+                task["steps"].append(len(ep.actions))
+                task["seeds"].append(ep.seed)
+        for name, task in stats.items():
+            meta = {
+                "n_steps_min": min(task["steps"]),
+                "n_steps_max": max(task["steps"]),
+                "n_steps_mean": float(np.mean(task["steps"])),
+                "seed_min": min(task["seeds"]),
+                "seed_max": max(task["seeds"]),
+            }
+            write_file(tmp / name / "metadata.pkl", pickle.dumps(meta))
+        os.replace(tmp, out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    return sum(len(t["steps"]) for t in stats.values())

@@ -1,0 +1,43 @@
+"""Noisy detections: another detector's boxes, shifted at random (LiteVLP's location-noise test)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+
+from .base import Detection, Detector
+
+
+class NoisyDetector:
+    """Wraps `inner`; every box is shifted by a normal draw of standard deviation `level` times the box's own
+    width (columns) and height (rows), then clipped to the image. Boxes keep their size. Draws come from `rng`
+    only, so a generator seeded per episode gives the same boxes on every run.
+
+    Args:
+        inner: the detector whose boxes are perturbed.
+        level: noise level (LiteVLP reports 0.2, 0.5 and 0.8); 0 returns `inner`'s boxes unchanged.
+        rng: the generator that every draw comes from.
+    """
+
+    def __init__(self, inner: Detector, level: float, rng: np.random.Generator):
+        if level < 0:
+            raise ValueError(f"noise level must be >= 0 (got {level})")
+        self.inner = inner
+        self.level = float(level)
+        self.rng = rng
+
+    def detect(self, segm: np.ndarray, objects: Iterable[int]) -> list[Detection]:
+        found = self.inner.detect(segm, objects)
+        if self.level == 0:
+            return found
+        height, width = segm.shape
+        noisy = []
+        for det in found:
+            x1, y1, x2, y2 = det.box
+            w, h = x2 - x1, y2 - y1
+            dx, dy = self.rng.normal(0.0, self.level, size=2) * (max(w, 1), max(h, 1))
+            dx = int(np.clip(round(dx), -x1, width - 1 - x2))
+            dy = int(np.clip(round(dy), -y1, height - 1 - y2))
+            noisy.append(Detection(det.obj_id, (x1 + dx, y1 + dy, x2 + dx, y2 + dy)))
+        return noisy

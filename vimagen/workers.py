@@ -1,0 +1,67 @@
+"""The local worker process: takes units from a queue, runs them with its own World, reports on another queue.
+
+Spawned, not forked (the parent runs the progress display's thread). A worker ignores Ctrl-C, which the parent
+handles by terminating it; SIGTERM makes it exit through its `finally` blocks, so no temporary shard is left; on
+Linux it dies with the parent (PR_SET_PDEATHSIG), so `kill -9` of the parent leaves no worker writing into an
+output that is being resumed. This module imports nothing heavy at the top: the worker imports PyBullet with
+stderr silenced (its import prints a build banner that would cut through the progress display).
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import traceback
+
+
+def main(index: int, parent: int, todo, events, out_dir: str, config: dict) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _sigterm)
+    _die_with_parent(parent)
+    _quiet_import()
+    from pathlib import Path
+
+    from .backends import WorkerFailed
+    from .generate import GenerationError, drive, iter_unit
+    from .recorder import GenerationConfig
+    from .world import World
+
+    config = GenerationConfig(**{**config, "tasks": tuple(config["tasks"])})
+    world = World()
+    try:
+        while (unit := todo.get()) is not None:
+            events.put(drive(iter_unit(unit, Path(out_dir), config, world, index), events.put))
+    except SystemExit:
+        raise
+    except BaseException as err:  # reported to the parent, which stops the run
+        if not isinstance(err, GenerationError):
+            traceback.print_exc()  # the worker shares the parent's stderr
+        events.put(WorkerFailed(index, str(err) if isinstance(err, GenerationError) else
+                                f"{type(err).__name__}: {err}"))
+    finally:
+        world.close()
+
+
+def _quiet_import() -> None:
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 2)
+            import pybullet  # noqa: F401
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def _die_with_parent(parent: int) -> None:
+    if sys.platform.startswith("linux"):
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:  # the parent died before prctl
+        os._exit(1)
+
+
+def _sigterm(signum, frame) -> None:
+    raise SystemExit(128 + signum)
