@@ -453,10 +453,11 @@ def texture_path(name: str) -> Path:
     Raises:
         ValueError: ``name`` is not a known texture.
     """
-    img = texture_image(name)
+    _check_known(name)
     path = cache_dir() / (name.replace(" ", "_") + ".png")
     if path.exists():
         return path
+    img = texture_image(name)
     path.parent.mkdir(parents=True, exist_ok=True)
     ok, png = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
     if not ok:

@@ -44,7 +44,7 @@ class _Body:
 class World:
     """PyBullet scene of one episode. Every object is registered with its ObjectInfo."""
 
-    def __init__(self, asset_cache_size: int = 256):
+    def __init__(self, asset_cache_size: int = 4096):
         self.bc = _connect()
         self._studio: BulletClient | None = None  # second client for lone-object renders
         self._asset_cache: OrderedDict = OrderedDict()
@@ -238,9 +238,8 @@ class World:
                 self._asset_cache.popitem(last=False)
         else:
             self._asset_cache.move_to_end(key)
-        (rgb_f, mask_f), (rgb_t, mask_t) = cached
-        return Observation(rgb_f.copy(), rgb_t.copy(), _segm_from_mask(mask_f, info.obj_id),
-                           _segm_from_mask(mask_t, info.obj_id))
+        (rgb_f, segm_f), (rgb_t, segm_t) = (view.expand(info.obj_id) for view in cached)
+        return Observation(rgb_f, rgb_t, segm_f, segm_t)
 
     def _render_lone(self, shape: str, texture: str, scale3: tuple[float, float, float]):
         if self._studio is None:
@@ -253,13 +252,7 @@ class World:
         body = st.createMultiBody(0, -1, vis, (WORKSPACE_CENTRE[0], WORKSPACE_CENTRE[1], height / 2))
         st.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1),
                              textureUniqueId=st.loadTexture(str(textures.texture_path(texture))))
-        out = []
-        for cam in (CAMERAS["front"], CAMERAS["top"]):
-            rgb, seg = _render(st, cam)
-            mask = seg == body
-            rgb[~mask] = 255
-            out.append((rgb, mask))
-        return out
+        return tuple(_LoneView.crop(*_render(st, cam), body) for cam in (CAMERAS["front"], CAMERAS["top"]))
 
     def close(self) -> None:
         for client in (self.bc, self._studio):
@@ -289,10 +282,32 @@ def _render(bc: BulletClient, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     return rgb, segm
 
 
-def _segm_from_mask(mask: np.ndarray, obj_id: int) -> np.ndarray:
-    segm = np.full(mask.shape, NO_OBJECT, dtype=np.uint8)
-    segm[mask] = obj_id
-    return segm
+@dataclass(frozen=True)
+class _LoneView:
+    """A lone-object render kept small: only the object's bounding box of pixels (the rest is white)."""
+
+    top: int
+    left: int
+    rgb: np.ndarray
+    mask: np.ndarray
+
+    @classmethod
+    def crop(cls, rgb: np.ndarray, segm: np.ndarray, body: int) -> "_LoneView":
+        mask = segm == body
+        rows, cols = np.nonzero(mask)
+        if len(rows) == 0:
+            return cls(0, 0, np.zeros((0, 0, 3), np.uint8), np.zeros((0, 0), bool))
+        r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+        return cls(int(r0), int(c0), rgb[r0:r1, c0:c1].copy(), mask[r0:r1, c0:c1].copy())
+
+    def expand(self, obj_id: int) -> tuple[np.ndarray, np.ndarray]:
+        rgb = np.full((HEIGHT, WIDTH, 3), 255, np.uint8)
+        segm = np.full((HEIGHT, WIDTH), NO_OBJECT, np.uint8)
+        h, w = self.mask.shape
+        window = (slice(self.top, self.top + h), slice(self.left, self.left + w))
+        rgb[window][self.mask] = self.rgb[self.mask]
+        segm[window][self.mask] = obj_id
+        return rgb, segm
 
 
 def _rectangle(centre, size, yaw: float) -> np.ndarray:
