@@ -142,16 +142,7 @@ def roundtrip(dataset: Path, converted: Path) -> None:
     for shard in sorted(dataset.glob("*.parquet")):
         table = pq.ParquetFile(shard).read(columns=["episode_id", "task", "partition", "seed", "actions"])
         for row in table.to_pylist():
-            recorded = [
-                Action(
-                    tuple(a["pose0_position"]),
-                    tuple(a["pose1_position"]),
-                    tuple(a["pose0_rotation"]),
-                    tuple(a["pose1_rotation"]),
-                    a["obj_id"],
-                )
-                for a in row["actions"]
-            ]
+            recorded = [Action.from_row(a) for a in row["actions"]]
             steps = answers[row["episode_id"]]
             c = counts.setdefault(row["task"], Counter())
             c["episodes"] += 1

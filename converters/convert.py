@@ -22,11 +22,12 @@ import pyarrow.parquet as pq
 
 from detectors import ExactDetector
 from vimagen import GENERATOR_VERSION
+from vimagen.recorder import temp_name
 
 from .auxiliary import AUX_SETS, aux_samples
 from .episodes import ConvertError, open_shard, read_episodes, shard_paths
 from .samples import ANSWER_MODES, IMAGE_ORDERS, MAIN_FORMATS, main_samples
-from .writer import SampleShardWriter, temp_name
+from .writer import SampleShardWriter
 
 FORMATS = MAIN_FORMATS + tuple(AUX_SETS)
 KIND = "conversations"

@@ -186,16 +186,7 @@ def read_episodes(
 
 def _record(row: dict, ee_names: list[str], full: bool) -> EpisodeRecord:
     objects = [ObjectName(o["obj_id"], o["shape"], o["texture"]) for o in row["objects"]]
-    actions = [
-        Action(
-            tuple(a["pose0_position"]),
-            tuple(a["pose1_position"]),
-            tuple(a["pose0_rotation"]),
-            tuple(a["pose1_rotation"]),
-            a["obj_id"],
-        )
-        for a in row["actions"]
-    ]
+    actions = [Action.from_row(a) for a in row["actions"]]
     assets = [
         AssetRecord(
             a["name"],

@@ -8,11 +8,10 @@ copied through; each image's `path` is the file name LLaRA's layout gives it (wh
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
-import pyarrow as pa
-import pyarrow.parquet as pq
 from datasets import Features, Image, List, Value
+
+from vimagen.recorder import ParquetShardWriter
 
 from .samples import Sample
 
@@ -46,45 +45,11 @@ def sample_row(s: Sample) -> dict:
     }
 
 
-def temp_name(path: Path) -> Path:
-    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
-
-
-class SampleShardWriter:
-    """Context manager writing samples to one shard; the file appears only if the block ends without error."""
+class SampleShardWriter(ParquetShardWriter):
+    """Samples into one shard; the file appears only if the block ends without error (see ParquetShardWriter)."""
 
     def __init__(self, path: str | os.PathLike, rows_per_group: int = 512):
-        self.path = Path(path)
-        self.tmp = temp_name(self.path)
-        self.rows_per_group = rows_per_group
-        self._rows: list[dict] = []
-        self._writer: pq.ParquetWriter | None = None
-        self.count = 0
-
-    def __enter__(self) -> SampleShardWriter:
-        self._writer = pq.ParquetWriter(self.tmp, SCHEMA, compression="zstd")
-        return self
+        super().__init__(path, SCHEMA, rows_per_group)
 
     def write(self, sample: Sample) -> None:
-        self._rows.append(sample_row(sample))
-        self.count += 1
-        if len(self._rows) >= self.rows_per_group:
-            self._flush()
-
-    def _flush(self) -> None:
-        if self._rows:
-            self._writer.write_table(pa.Table.from_pylist(self._rows, schema=SCHEMA))
-            self._rows = []
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        try:
-            if exc_type is None:
-                self._flush()
-            self._writer.close()
-            if exc_type is None:
-                with open(self.tmp, "rb") as f:
-                    os.fsync(f.fileno())
-                os.replace(self.tmp, self.path)
-        finally:
-            if self.tmp.exists():
-                self.tmp.unlink()
+        self.write_row(sample_row(sample))

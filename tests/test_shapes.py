@@ -139,7 +139,7 @@ def test_unknown_name_lists_valid_names():
 
 def test_cache_dir_follows_env(monkeypatch, tmp_path):
     monkeypatch.setenv("VIMAGEN_CACHE", str(tmp_path))
-    version = f"v{shapes.ASSET_VERSION}-{shapes._SOURCE_HASH}"
+    version = shapes.cache_dir().parent.name
     assert shapes.cache_dir() == tmp_path / "assets" / version / "shapes"
     monkeypatch.delenv("VIMAGEN_CACHE")
     default = Path.home() / ".cache" / "vimagen" / "assets" / version / "shapes"

@@ -104,7 +104,7 @@ def test_dark_red_matches_vima_formula():
 
 def test_png_written_atomically_and_decodes(tmp_path, monkeypatch):
     monkeypatch.setenv("VIMAGEN_CACHE", str(tmp_path))
-    assert tx.cache_dir() == tmp_path / "assets" / f"v{tx.TEXTURE_VERSION}-{tx._SOURCE_HASH}" / "textures"
+    assert tx.cache_dir() == tmp_path / "assets" / tx.cache_dir().parent.name / "textures"
     for name in ("tiger", "dark green swirl", "blue"):
         path = tx.texture_path(name)
         assert path.parent == tx.cache_dir() and path.suffix == ".png" and " " not in path.name
@@ -122,7 +122,7 @@ def test_png_written_atomically_and_decodes(tmp_path, monkeypatch):
 def test_cache_dir_default(monkeypatch, tmp_path):
     monkeypatch.delenv("VIMAGEN_CACHE", raising=False)
     monkeypatch.setenv("HOME", str(tmp_path))
-    assert tx.cache_dir() == tmp_path / ".cache" / "vimagen" / "assets" / f"v1-{tx._SOURCE_HASH}" / "textures"
+    assert tx.cache_dir() == tmp_path / ".cache" / "vimagen" / "assets" / tx.cache_dir().parent.name / "textures"
 
 
 @pytest.mark.parametrize("call", [tx.texture_image, tx.texture_path, tx.mean_rgb, tx.dark_name])

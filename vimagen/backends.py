@@ -92,6 +92,8 @@ class LocalBackend:
                 if isinstance(event, UnitResult):
                     left -= 1
                 yield event
+            for proc in procs:  # all done: the workers are leaving on their own
+                proc.join(10)
         finally:
             for proc in procs:
                 if proc.is_alive():

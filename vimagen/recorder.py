@@ -110,35 +110,41 @@ def episode_row(ep: Episode, config: dict) -> dict:
     }
 
 
-class ShardWriter:
-    """Context manager writing episodes to one Parquet shard; the file appears only when the block succeeds.
+def temp_name(path: Path) -> Path:
+    """Where a file is written before it is renamed into place (hidden, unique per process)."""
+    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
 
-    Rows are flushed in row groups of `rows_per_group` episodes, so memory stays bounded by one group.
+
+class ParquetShardWriter:
+    """Context manager writing rows of `schema` to one Parquet shard; the file appears only when the block ends
+    without error (temporary name, fsync, rename), so a shard on disk is complete or absent.
+
+    Rows are flushed in row groups of `rows_per_group`, so memory stays bounded by one group.
     """
 
-    def __init__(self, path: str | os.PathLike, config: dict, rows_per_group: int = 16):
+    def __init__(self, path: str | os.PathLike, schema: pa.Schema, rows_per_group: int):
         self.path = Path(path)
-        self.tmp = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}")
-        self.config = config
+        self.tmp = temp_name(self.path)
+        self.schema = schema
         self.rows_per_group = rows_per_group
         self._rows: list[dict] = []
         self._writer: pq.ParquetWriter | None = None
         self.count = 0
 
-    def __enter__(self) -> "ShardWriter":
+    def __enter__(self):
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._writer = pq.ParquetWriter(self.tmp, SCHEMA, compression="zstd")
+        self._writer = pq.ParquetWriter(self.tmp, self.schema, compression="zstd")
         return self
 
-    def write(self, episode: Episode) -> None:
-        self._rows.append(episode_row(episode, self.config))
+    def write_row(self, row: dict) -> None:
+        self._rows.append(row)
         self.count += 1
         if len(self._rows) >= self.rows_per_group:
             self._flush()
 
     def _flush(self) -> None:
         if self._rows:
-            self._writer.write_table(pa.Table.from_pylist(self._rows, schema=SCHEMA))
+            self._writer.write_table(pa.Table.from_pylist(self._rows, schema=self.schema))
             self._rows = []
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -155,9 +161,20 @@ class ShardWriter:
                 self.tmp.unlink()
 
 
+class ShardWriter(ParquetShardWriter):
+    """Episodes into one shard (see ParquetShardWriter)."""
+
+    def __init__(self, path: str | os.PathLike, config: dict, rows_per_group: int = 16):
+        super().__init__(path, SCHEMA, rows_per_group)
+        self.config = config
+
+    def write(self, episode: Episode) -> None:
+        self.write_row(episode_row(episode, self.config))
+
+
 def write_json_atomic(path: str | os.PathLike, data) -> None:
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = temp_name(path)
     tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
     os.replace(tmp, path)
 

@@ -67,6 +67,12 @@ class Action:
     pose1_rotation: tuple[float, float, float, float] = IDENTITY
     obj_id: int = -1
 
+    @classmethod
+    def from_row(cls, row: dict) -> "Action":
+        """The action of an episode row's "actions" list (as read from a shard)."""
+        return cls(tuple(row["pose0_position"]), tuple(row["pose1_position"]), tuple(row["pose0_rotation"]),
+                   tuple(row["pose1_rotation"]), row["obj_id"])
+
     @property
     def delta_yaw(self) -> float:
         return quaternion_yaw(self.pose1_rotation) - quaternion_yaw(self.pose0_rotation)

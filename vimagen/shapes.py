@@ -29,7 +29,6 @@ around every convex piece, so a body rests about 1 mm above its support.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 import tempfile
@@ -41,8 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .cache import asset_dir
+
 ASSET_VERSION = 1
-_SOURCE_HASH = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]
 
 NO_SYMMETRY = 2 * math.pi
 # Round things look the same at every yaw. A small positive period (1 degree) keeps "yaw modulo symmetry"
@@ -776,11 +776,8 @@ VIMA_NOMINAL_SIZE: dict[str, tuple[float, float, float]] = {
 
 
 def cache_dir() -> Path:
-    """Folder of the generated files: ``$VIMAGEN_CACHE`` (default ``~/.cache/vimagen``) +
-    ``/assets/v<ASSET_VERSION>-<hash of this module's source>/shapes``. The hash means a changed drawing never meets
-    files an older version of this code left behind."""
-    root = os.environ.get("VIMAGEN_CACHE") or Path.home() / ".cache" / "vimagen"
-    return Path(root) / "assets" / f"v{ASSET_VERSION}-{_SOURCE_HASH}" / "shapes"
+    """Folder of the generated shapes files (see vimagen.cache.asset_dir)."""
+    return asset_dir("shapes", ASSET_VERSION, __file__)
 
 
 def _num(x: float) -> str:

@@ -15,7 +15,6 @@ two-colour polka dots and the swirls. Darkening lowers the HSV value of every pi
 
 from __future__ import annotations
 
-import hashlib
 import os
 import tempfile
 import zlib
@@ -26,8 +25,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .cache import asset_dir
+
 TEXTURE_VERSION = 1
-_SOURCE_HASH = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]
 SIZE = 128  # texels per side of a tile
 DARK_PREFIX = "dark "
 DARK_VALUE_DROP = 0.3  # HSV value lowered by this much (V in [0, 1]), as VIMA's convert_to_darker_color
@@ -440,11 +440,8 @@ def texture_image(name: str) -> np.ndarray:
 
 
 def cache_dir() -> Path:
-    """Folder of the generated files: ``$VIMAGEN_CACHE`` (default ``~/.cache/vimagen``) +
-    ``/assets/v<TEXTURE_VERSION>-<hash of this module's source>/textures``. The hash means a changed drawing never meets
-    files an older version of this code left behind."""
-    root = os.environ.get("VIMAGEN_CACHE") or Path.home() / ".cache" / "vimagen"
-    return Path(root) / "assets" / f"v{TEXTURE_VERSION}-{_SOURCE_HASH}" / "textures"
+    """Folder of the generated textures files (see vimagen.cache.asset_dir)."""
+    return asset_dir("textures", TEXTURE_VERSION, __file__)
 
 
 def texture_path(name: str) -> Path:

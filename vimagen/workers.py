@@ -41,18 +41,15 @@ def main(index: int, parent: int, todo, events, out_dir: str, config: dict) -> N
                                 f"{type(err).__name__}: {err}"))
     finally:
         world.close()
+        # Past here nothing is half-written: a SIGTERM during interpreter shutdown may simply end the process.
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _quiet_import() -> None:
-    sys.stderr.flush()
-    saved = os.dup(2)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 2)
-            import pybullet  # noqa: F401
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
+    from .quiet import silenced
+
+    with silenced(2):
+        import pybullet  # noqa: F401
 
 
 def _die_with_parent(parent: int) -> None:

@@ -8,8 +8,6 @@ objects for "object" prompt assets are cached in memory, since the same object l
 from __future__ import annotations
 
 import math
-import os
-import sys
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -19,6 +17,7 @@ from pybullet_utils.bullet_client import BulletClient
 
 from . import shapes, textures
 from .cameras import CAMERAS, HEIGHT, WIDTH, Camera
+from .quiet import silenced
 from .records import ObjectInfo, Observation, Pose, yaw_quaternion
 
 # VIMA's workspace (robot frame, metres).
@@ -262,15 +261,8 @@ class World:
 
 def _connect() -> BulletClient:
     """A DIRECT client, without the banner PyBullet's C code prints to stdout on connecting."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            return BulletClient(connection_mode=p.DIRECT)
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+    with silenced(1):
+        return BulletClient(connection_mode=p.DIRECT)
 
 
 def _render(bc: BulletClient, camera: Camera) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,14 @@
+"""Where generated assets (shape meshes, texture tiles) are cached on disk."""
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+
+def asset_dir(kind: str, version: int, source: str) -> Path:
+    """``$VIMAGEN_CACHE`` (default ``~/.cache/vimagen``) + ``/assets/v<version>-<hash>/<kind>``, where the hash is
+    of the generating module's source file, so a changed drawing never meets files older code left behind."""
+    digest = hashlib.sha256(Path(source).read_bytes()).hexdigest()[:12]
+    root = os.environ.get("VIMAGEN_CACHE") or Path.home() / ".cache" / "vimagen"
+    return Path(root) / "assets" / f"v{version}-{digest}" / kind
