@@ -5,6 +5,7 @@ from pathlib import Path
 from typing import Iterator
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .recorder import decode_png
@@ -36,10 +37,13 @@ def load_episode(dataset: str | Path, index: int) -> dict:
         raise IndexError(f"episode index must be >= 0 (got {index})")
     seen = 0
     for shard in shard_paths(dataset):
-        f = pq.ParquetFile(shard)
-        rows = f.metadata.num_rows
-        if index < seen + rows:
-            return f.read().slice(index - seen, 1).to_pylist()[0]
+        try:
+            f = pq.ParquetFile(shard)
+            rows = f.metadata.num_rows
+            if index < seen + rows:
+                return f.read().slice(index - seen, 1).to_pylist()[0]
+        except pa.ArrowException as err:
+            raise ValueError(f"{shard} is not a readable Parquet shard ({err}); regenerate it") from None
         seen += rows
     raise IndexError(f"episode {index} is out of range: the dataset holds {seen} episodes")
 

@@ -3,8 +3,8 @@
 Spawned, not forked (the parent runs the progress display's thread). A worker ignores Ctrl-C, which the parent
 handles by terminating it; SIGTERM makes it exit through its `finally` blocks, so no temporary shard is left; on
 Linux it dies with the parent (PR_SET_PDEATHSIG), so `kill -9` of the parent leaves no worker writing into an
-output that is being resumed. This module imports nothing heavy at the top: the worker imports PyBullet with
-stderr silenced (its import prints a build banner that would cut through the progress display).
+output that is being resumed. Importing the vimagen package silences PyBullet's build banner, which would cut
+through the progress display.
 """
 from __future__ import annotations
 
@@ -19,7 +19,6 @@ def main(index: int, parent: int, todo, events, out_dir: str, config: dict) -> N
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _sigterm)
     _die_with_parent(parent)
-    _quiet_import()
     from pathlib import Path
 
     from .backends import WorkerFailed
@@ -43,13 +42,6 @@ def main(index: int, parent: int, todo, events, out_dir: str, config: dict) -> N
         world.close()
         # Past here nothing is half-written: a SIGTERM during interpreter shutdown may simply end the process.
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
-def _quiet_import() -> None:
-    from .quiet import silenced
-
-    with silenced(2):
-        import pybullet  # noqa: F401
 
 
 def _die_with_parent(parent: int) -> None:
