@@ -16,6 +16,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from vimagen.dataset import shard_paths as dataset_shard_paths
 from vimagen.records import Action
 
 
@@ -119,15 +120,10 @@ FRAME_SEGM = "observations.list.element.segm_front.bytes"
 
 def shard_paths(dataset: str | Path) -> list[Path]:
     """The Parquet shards of a dataset directory, sorted, or the one shard given."""
-    path = Path(dataset)
-    if path.is_file():
-        return [path]
-    if not path.is_dir():
-        raise DatasetError(f"dataset {path} does not exist; give a directory made by `vimagen generate`")
-    shards = sorted(path.glob("*.parquet"))
-    if not shards:
-        raise DatasetError(f"no .parquet shards in {path}; give a directory made by `vimagen generate`")
-    return shards
+    try:
+        return dataset_shard_paths(dataset)
+    except FileNotFoundError as err:
+        raise DatasetError(str(err)) from None
 
 
 def open_shard(shard: Path) -> pq.ParquetFile:

@@ -17,10 +17,10 @@ def shard_paths(dataset: str | Path) -> list[Path]:
     if path.is_file():
         return [path]
     if not path.is_dir():
-        raise FileNotFoundError(f"dataset {path} does not exist")
+        raise FileNotFoundError(f"dataset {path} does not exist; give a directory made by `vimagen generate`")
     shards = sorted(path.glob("*.parquet"))
     if not shards:
-        raise FileNotFoundError(f"no .parquet shards in {path}")
+        raise FileNotFoundError(f"no .parquet shards in {path}; give a directory made by `vimagen generate`")
     return shards
 
 
