@@ -3,9 +3,9 @@
 Which episodes a dataset holds is a pure function of its options: `--n` episodes are spread evenly over the
 tasks (the first `n % len(tasks)` tasks, in the order given, get one more), each task's episodes are cut into
 units of at most `unit_size` (default `UNIT_SIZE`), and unit u of a task tries seeds `seed + u * SEED_STRIDE`,
-`+1`, ... until it has its count of successful episodes. A failed seed is counted with its reason and never retried. Units are
-independent, so any number of workers, a Ray cluster or several machines (`shard_index` of `num_shards`: every
-`num_shards`-th unit of the plan) produce the same shards, byte for byte.
+`+1`, ... until it has its count of successful episodes. A failed seed is counted with its reason and never
+retried. Units are independent, so any number of workers, a Ray cluster or several machines (`shard_index` of
+`num_shards`: every `num_shards`-th unit of the plan) produce the same shards, byte for byte.
 
 `run_job` drives one job into an output directory: it resumes an interrupted output made with the same options,
 refuses one made with other options, records every finished unit in the manifest (manifest.py) and, once every

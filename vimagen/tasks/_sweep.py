@@ -84,7 +84,8 @@ class SweepTask(Task):
             if len(placed) == count:
                 break
             xy = np.array(corner) + self.rng.random(2) * spread
-            if not (X_BOUNDS[0] + 0.02 < xy[0] < X_BOUNDS[1] - 0.02 and Y_BOUNDS[0] + 0.02 < xy[1] < Y_BOUNDS[1] - 0.02):
+            inside = X_BOUNDS[0] + 0.02 < xy[0] < X_BOUNDS[1] - 0.02 and Y_BOUNDS[0] + 0.02 < xy[1] < Y_BOUNDS[1] - 0.02
+            if not inside:
                 continue  # VIMA rejects spots outside the workspace too
             if all(np.linalg.norm(xy - self.world.xy(o.obj_id)) > 0.045 for o in placed):
                 placed.append(self.spawn("small block", texture, role, position=tuple(map(float, xy))))
