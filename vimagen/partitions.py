@@ -41,6 +41,7 @@ ALL_TEXTURES = TEXTURES
 # VIMA's default pools where a level gives no texture sets (L3, L4): the first 24 textures of its declaration
 # order for dragged objects, the last 25 for bases.
 DEFAULT_DRAGGED_TEXTURES = TEXTURES[: len(TEXTURES) // 2]
+DEFAULT_POOL_PARTITIONS = ("L3", "L4")  # levels whose textures are left at each task's VIMA default
 DEFAULT_BASE_TEXTURES = TEXTURES[len(TEXTURES) // 2:]
 
 

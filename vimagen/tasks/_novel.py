@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import world as world_module
-from ..partitions import Pools
+from ..partitions import DEFAULT_POOL_PARTITIONS, Pools
 from ..records import ObjectInfo, Pose, PromptAsset
 from ..shapes import SHAPES
 from ..textures import DARKENABLE_TEXTURES, NEUTRAL_TEXTURE, dark_name, light_name
@@ -27,8 +27,6 @@ NOVEL_NOUNS = ("dax", "blicket", "wug", "zup")
 ADJECTIVE_TYPES = (("shorter", "taller"), ("lighter color", "darker color"))
 SHORT_RATIO = (0.3, 0.4)  # z scale of the short object; the tall one gets this + TALL_EXTRA
 TALL_EXTRA = 2.0
-# Partitions that give the novel tasks VIMA's default pools (no texture kwargs in its eval configs).
-DEFAULT_POOL_PARTITIONS = ("L3", "L4")
 SPAWN_TRIES = 60
 
 

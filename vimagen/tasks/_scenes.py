@@ -153,8 +153,7 @@ def rearrangement(task: Task) -> Rearrangement:
     """Spawn 1-3 objects at free poses (their targets), move each (last first) to a start clear of every
     target, add a distractor when there is one object (half the time on the target), picture the targets."""
     p, rng, w = task.pools, task.rng, task.world
-    # At L3 VIMA leaves these tasks' textures at their default, all 49 (the other levels pass a texture set).
-    texture_pool = TEXTURES if p.partition == "L3" else p.dragged_textures
+    texture_pool = task.dragged_textures
     n = int(rng.choice(REARRANGE_COUNTS, p=REARRANGE_COUNT_P))
     textures = task.choice(texture_pool, size=n, replace=True)
     dragged = []

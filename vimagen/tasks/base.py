@@ -13,7 +13,7 @@ from typing import ClassVar
 import numpy as np
 
 from ..effectors import SUCTION
-from ..partitions import Pools
+from ..partitions import DEFAULT_POOL_PARTITIONS, Pools
 from ..records import Action, ObjectInfo, Observation, PromptAsset, Status, yaw_quaternion
 from ..shapes import SHAPES
 from ..world import World
@@ -60,6 +60,9 @@ class Task:
     group: ClassVar[str]
     end_effector: ClassVar[str] = SUCTION
     max_steps: ClassVar[int]  # the oracle's step budget
+    # The task's own VIMA default for dragged textures, used on levels that leave textures at their defaults
+    # (L3, L4); None: the default half that `partitions.pools` gives.
+    default_dragged_textures: ClassVar[tuple[str, ...] | None] = None
 
     def __init__(self, world: World, rng: np.random.Generator, pools: Pools):
         self.world = world
@@ -68,6 +71,13 @@ class Task:
         self.stages: list[list[PlaceGoal]] = []
         self.stage = 0  # index of the first stage not yet completed
         self.info: dict = {}  # what the task drew, recorded with the episode
+
+    @property
+    def dragged_textures(self) -> tuple[str, ...]:
+        """The textures this task's dragged objects may take in its partition."""
+        if self.default_dragged_textures is not None and self.pools.partition in DEFAULT_POOL_PARTITIONS:
+            return self.default_dragged_textures
+        return self.pools.dragged_textures
 
     # ------------------------------------------------------------ to write
     def reset(self) -> tuple[str, list[PromptAsset]]:
@@ -186,7 +196,7 @@ class Task:
         """A (shape, texture) from the dragged pools that differs from the given one."""
         p = self.pools
         while True:
-            other = (self.choice(p.dragged_shapes), self.choice(p.dragged_textures))
+            other = (self.choice(p.dragged_shapes), self.choice(self.dragged_textures))
             if other != (shape, texture):
                 return other
 

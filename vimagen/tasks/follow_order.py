@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 
+from ..partitions import ALL_TEXTURES
 from .base import PlaceGoal, Task, register_task
 
 POSITIONS = ((0.5, -0.25), (0.5, 0.0), (0.5, 0.25))
@@ -41,15 +42,16 @@ class FollowOrder(Task):
     group = "one-shot video imitation"
     max_steps = 4
     tolerance = 0.10
+    default_dragged_textures = ALL_TEXTURES  # VIMA's follow_order draws from all 49 where a level gives no set
 
     def reset(self):
         p = self.pools
         shape = self.choice(p.dragged_shapes)
-        textures = self.choice(p.dragged_textures, size=len(POSITIONS))
+        textures = self.choice(self.dragged_textures, size=len(POSITIONS))
         stacks = [[self.spawn(shape, t, "dragged", position=xy, yaw=0.0)] for xy, t in zip(POSITIONS, textures)]
         blocks = [s[0] for s in stacks]
         others = [s for s in p.dragged_shapes if s != shape]
-        self.spawn(self.choice(others), self.choice(p.dragged_textures), "distractor")
+        self.spawn(self.choice(others), self.choice(self.dragged_textures), "distractor")
         sequence = self.choice(move_sequences())
         height = blocks[0].size[2]
         frames = [self._frame_poses(stacks, height)]

@@ -11,6 +11,7 @@ within 0.10 m of a target and no dragged object within 0.10 m of the distractor.
 """
 from __future__ import annotations
 
+from ..partitions import ALL_TEXTURES
 from ._scenes import GoalTask, rearrangement
 from .base import PlaceGoal, register_task
 
@@ -22,6 +23,7 @@ class Rearrange(GoalTask):
     group = "visual goal reaching"
     max_steps = 5
     tolerance = 0.10
+    default_dragged_textures = ALL_TEXTURES  # VIMA's default at L3 (the other levels pass a texture set)
 
     def reset(self):
         r = self.arrangement = rearrangement(self)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+from ..partitions import ALL_TEXTURES
 from ..shapes import SHAPES
 from .base import PlaceGoal, Task, register_task
 
@@ -22,12 +23,13 @@ class Rotate(Task):
     group = "simple object manipulation"
     max_steps = 3
     tolerance = 0.10
+    default_dragged_textures = ALL_TEXTURES  # VIMA's rotate draws from all 49 where a level gives no set
 
     def reset(self):
         p = self.pools
         asymmetric = [s for s in p.dragged_shapes if SHAPES[s].symmetry >= 2 * math.pi - 1e-6]
         angle = self.choice(ANGLES)
-        shape, texture = self.choice(asymmetric), self.choice(p.dragged_textures)
+        shape, texture = self.choice(asymmetric), self.choice(self.dragged_textures)
         dragged = self.spawn(shape, texture, "dragged")
         self.spawn(*self.distinct_look(shape, texture), "distractor")
         start = self.world.pose(dragged.obj_id)

@@ -19,7 +19,7 @@ import math
 
 from ..partitions import ALL_TEXTURES
 from ..shapes import NO_SYMMETRY, SHAPES
-from ._novel import DEFAULT_POOL_PARTITIONS, GROUP, spawn_clear, vima_failure
+from ._novel import GROUP, spawn_clear, vima_failure
 from .base import PlaceGoal, Task, register_task
 
 ANGLES = tuple(range(30, 331, 30))
@@ -39,12 +39,12 @@ class Twist(Task):
     group = GROUP
     max_steps = 5
     tolerance = 0.05
+    default_dragged_textures = ALL_TEXTURES  # VIMA's twist draws from all 49 where a level gives no set
 
     def reset(self):
         p = self.pools
         shapes_ = [s for s in p.dragged_shapes if SHAPES[s].symmetry >= NO_SYMMETRY - 1e-6]
-        # With default pools (L3) VIMA's twist draws from all 49 textures.
-        textures = ALL_TEXTURES if p.partition in DEFAULT_POOL_PARTITIONS else p.dragged_textures
+        textures = self.dragged_textures
         angle = self.choice(ANGLES)
         n_targets = int(self.rng.integers(1, NUM_OBJECTS))
         texture = self.choice(textures)
