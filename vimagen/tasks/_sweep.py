@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ..effectors import SPATULA, SPATULA_HALF_EXTENTS
+from ..effectors import SPATULA, SPATULA_BACKOFF, SPATULA_HALF_EXTENTS
 from ..records import ObjectInfo, PromptAsset, Status
 from ..shapes import SHAPES
 from ..world import X_BOUNDS, Y_BOUNDS
@@ -22,6 +22,7 @@ BORN_CORNERS = ((0.57, -0.22), (0.58, 0.03))  # the two squares the block piles 
 FLAT = 0.002  # height of the flat rectangle and line (m)
 RECTANGLE_SIZE = 0.2  # centre-line square of the three-sided rectangle at scale 1
 PATH_STEP = 0.005  # spacing (m) of the positions checked along a block's path during a push
+PUSH_CLEARANCE = 0.003  # metres an object must stay clear of a push's path (a pushed block drifts a little)
 
 
 class SweepTask(Task):
@@ -138,19 +139,27 @@ class SweepTask(Task):
         return Status(n_in == self.target_count)
 
     def _blockers(self, obj_id: int, start: np.ndarray, end: np.ndarray) -> int:
-        """Other movable objects in the corridor swept by the blade and the pushed block."""
+        """Other movable objects that the blade or the pushed block would meet on the way from start to end.
+
+        In coordinates along and across the push, the blade sweeps from SPATULA_BACKOFF (plus its half thickness)
+        behind the start to the same distance behind the end, SPATULA_HALF_EXTENTS[1] to either side, and the
+        pushed block reaches half its diagonal beyond the end: an object is in the way when its footprint circle
+        comes within PUSH_CLEARANCE of that rectangle."""
         w = self.world
         d = end - start
         length = float(np.linalg.norm(d))
         u = d / max(length, 1e-9)
         n = np.array([-u[1], u[0]])
-        half_width = SPATULA_HALF_EXTENTS[1] + 0.03  # blade half-width plus about a block's half-diagonal
+        pushed = math.hypot(*w.info(obj_id).size[:2]) / 2
+        a0, a1 = -(SPATULA_BACKOFF + SPATULA_HALF_EXTENTS[0]), length + pushed
+        half_width = max(SPATULA_HALF_EXTENTS[1], pushed)
         count = 0
         for other in w.bodies:
             if other == obj_id or not w.is_movable(other):
                 continue
             rel = w.xy(other) - start
-            along, across = rel @ u, rel @ n
-            if -0.05 < along < length + 0.04 and abs(across) < half_width:  # the blade starts 0.023 behind
+            along, across = float(rel @ u), float(rel @ n)
+            gap = math.hypot(max(a0 - along, 0.0, along - a1), max(abs(across) - half_width, 0.0))
+            if gap < math.hypot(*w.info(other).size[:2]) / 2 + PUSH_CLEARANCE:
                 count += 1
         return count
