@@ -133,19 +133,6 @@ def drive(gen, emit: Callable[[EpisodeDone], None] | None = None):
             emit(event)
 
 
-def run_unit(unit: WorkUnit, out_dir: Path, config: GenerationConfig, world: World | None = None,
-             on_episode: Callable[[bool], None] | None = None) -> UnitResult:
-    """Generate one unit into its shard. `on_episode(success)` is called after every seed tried."""
-    own_world = world is None
-    world = world or World()
-    try:
-        return drive(iter_unit(unit, out_dir, config, world),
-                     None if on_episode is None else (lambda e: on_episode(e.success)))
-    finally:
-        if own_world:
-            world.close()
-
-
 # ------------------------------------------------------------------------------------------------ the job
 @dataclass(frozen=True)
 class Job:

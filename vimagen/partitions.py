@@ -10,7 +10,6 @@ from dataclasses import dataclass
 from .textures import TEXTURE_SET_1, TEXTURE_SET_2, TEXTURES
 
 PARTITIONS = ("train", "L1", "L2", "L3", "L4")
-EVAL_PARTITIONS = PARTITIONS[1:]
 
 TRAIN_TASKS = (
     "visual_manipulation", "scene_understanding", "rotate", "rearrange", "rearrange_then_restore", "novel_adj",

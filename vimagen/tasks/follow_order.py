@@ -63,7 +63,7 @@ class FollowOrder(Task):
         self.info = {"moves": [list(m) for m in sequence]}
         assets = [self.scene_asset(f"frame_{k}", poses, objects=blocks, only=[b.obj_id for b in blocks])
                   for k, poses in enumerate(frames)]
-        self._stage_before_action = 0
+        self._acted = False  # set by after_action: the next evaluate checks that the move was the next one
         return self.template, assets
 
     @staticmethod
@@ -77,7 +77,7 @@ class FollowOrder(Task):
     def evaluate(self):
         before = self.stage
         status = super().evaluate()
-        if getattr(self, "_acted", False) and not status.done and self.stage == before:
+        if self._acted and not status.done and self.stage == before:
             status.failure = f"move {before + 1} was not done next (strict order)"
         self._acted = False
         return status
