@@ -127,15 +127,12 @@ def speed(dataset: Path, args) -> Path:
 def roundtrip(dataset: Path, converted: Path) -> None:
     import pyarrow.parquet as pq
 
-    from converters.parse import first_action
+    from converters.replay import read_answers, replay_answers
     from vimagen.episode import run_episode
     from vimagen.records import Action
     from vimagen.world import World
 
-    answers: dict[str, dict[int, str]] = {}
-    for shard in sorted(converted.glob("*.parquet")):
-        for r in pq.ParquetFile(shard).read(columns=["episode", "step", "conversations"]).to_pylist():
-            answers.setdefault(r["episode"], {})[r["step"]] = r["conversations"][1]["value"]
+    answers = read_answers(converted)
     world = World()
     counts: dict[str, Counter] = {}
     t0 = time.perf_counter()
@@ -143,7 +140,6 @@ def roundtrip(dataset: Path, converted: Path) -> None:
         table = pq.ParquetFile(shard).read(columns=["episode_id", "task", "partition", "seed", "actions"])
         for row in table.to_pylist():
             recorded = [Action.from_row(a) for a in row["actions"]]
-            steps = answers[row["episode_id"]]
             c = counts.setdefault(row["task"], Counter())
             c["episodes"] += 1
 
@@ -152,23 +148,9 @@ def roundtrip(dataset: Path, converted: Path) -> None:
                 return recorded[i] if i < len(recorded) else None
 
             c["exact"] += run_episode(world, row["task"], row["partition"], row["seed"], policy=exact).success
-            missed: list[int] = []
-
-            def parsed(state, steps=steps, recorded=recorded, missed=missed):
-                i = len(state.actions)
-                if i not in steps:
-                    return None
-                action = first_action(steps[i])
-                if (
-                    world.top_body_at(*action.pose0_position)[0]
-                    != world.top_body_at(*recorded[i].pose0_position)[0]
-                ):
-                    missed.append(i)
-                return action
-
-            ok = run_episode(world, row["task"], row["partition"], row["seed"], policy=parsed).success
-            c["parsed"] += ok
-            c["edge_pick"] += (not ok) and bool(missed)
+            replay = replay_answers(world, row, answers[row["episode_id"]])
+            c["parsed"] += replay.success
+            c["edge_pick"] += replay.edge_pick
     world.close()
     total = sum(counts.values(), Counter())
     print(f"round trip over {total['episodes']} episodes ({time.perf_counter() - t0:.0f} s):")

@@ -288,13 +288,10 @@ def test_round_trip_replays_the_episodes(small_dataset, converted, world):
     --roundtrip)."""
     import warnings
 
-    from vimagen.episode import run_episode
+    from converters.replay import read_answers, replay_answers
 
     out, _ = converted
-    answers: dict = {}
-    for shard in sorted(out.glob("*.parquet")):
-        for r in pq.ParquetFile(shard).read(columns=["episode", "step", "conversations"]).to_pylist():
-            answers.setdefault(r["episode"], {})[r["step"]] = r["conversations"][1]["value"]
+    answers = read_answers(out)
     recorded = {}
     for shard in sorted(Path(small_dataset).glob("*.parquet")):
         for r in (
@@ -312,24 +309,10 @@ def test_round_trip_replays_the_episodes(small_dataset, converted, world):
             assert np.allclose(parsed.pose0_position, a["pose0_position"], atol=1.01 / 178)
             assert np.allclose(parsed.pose1_position, a["pose1_position"], atol=1.01 / 178)
             assert abs(math.degrees(parsed.delta_yaw - quaternion_yaw(a["pose1_rotation"]))) < 1.0 + 1e-6
-        missed = []
-
-        def policy(state, steps=steps, row=row, missed=missed):
-            i = len(state.actions)
-            if i not in steps:
-                return None
-            action = first_action(steps[i])
-            if (
-                world.top_body_at(*action.pose0_position)[0]
-                != world.top_body_at(*row["actions"][i]["pose0_position"])[0]
-            ):
-                missed.append(i)
-            return action
-
-        ok = run_episode(world, row["task"], row["partition"], row["seed"], policy=policy).success
-        if not ok and missed:
+        replay = replay_answers(world, row, steps)
+        if replay.edge_pick:
             edge_picks.append(key)
-        successes += ok
+        successes += replay.success
     if edge_picks:
         warnings.warn(f"oracle picks at an object's edge lost to rounding in {edge_picks}")
     assert len(edge_picks) <= len(recorded) // 4
