@@ -128,9 +128,9 @@ def roundtrip(dataset: Path, converted: Path) -> None:
     import pyarrow.parquet as pq
 
     from converters.replay import read_answers, replay_answers
-    from vimagen.episode import run_episode
     from vimagen.records import Action
-    from vimagen.world import World
+    from vimagen.sim.episode import run_episode
+    from vimagen.sim.world import World
 
     answers = read_answers(converted)
     world = World()

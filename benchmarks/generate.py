@@ -16,11 +16,11 @@ import sys
 import time
 from pathlib import Path
 
-from vimagen.episode import run_episode
-from vimagen.partitions import PARTITION_TASKS
 from vimagen.recorder import episode_row
-from vimagen.tasks import TASKS
-from vimagen.world import World
+from vimagen.sim.episode import run_episode
+from vimagen.sim.partitions import PARTITION_TASKS
+from vimagen.sim.tasks import TASKS
+from vimagen.sim.world import World
 
 DEFAULT_UNIT = Path(__file__).resolve().parents[1].parent / "shared" / "bench" / "render_unit.py"
 

@@ -11,15 +11,15 @@ import argparse
 import collections
 from concurrent.futures import ProcessPoolExecutor
 
-from vimagen.partitions import DEFAULT_SEED, PARTITION_TASKS, PARTITIONS
+from vimagen.sim.partitions import DEFAULT_SEED, PARTITION_TASKS, PARTITIONS
 
 _WORLD = None
 
 
 def _run(job: tuple[str, str, int]) -> tuple[str, str, bool, str | None]:
     global _WORLD
-    from vimagen.episode import run_episode
-    from vimagen.world import World
+    from vimagen.sim.episode import run_episode
+    from vimagen.sim.world import World
 
     if _WORLD is None:
         _WORLD = World()
@@ -29,7 +29,7 @@ def _run(job: tuple[str, str, int]) -> tuple[str, str, bool, str | None]:
 
 
 def main() -> None:
-    from vimagen.tasks import TASKS
+    from vimagen.sim.tasks import TASKS
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tasks", default="all")

@@ -23,11 +23,11 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-from vimagen.backends import LocalBackend
-from vimagen.generate import EpisodeDone, Job, episodes_per_task, run_job
-from vimagen.partitions import DEFAULT_SEED, PARTITION_TASKS
+from vimagen.generation.backends import LocalBackend
+from vimagen.generation.generate import EpisodeDone, Job, episodes_per_task, run_job
 from vimagen.recorder import GenerationConfig
-from vimagen.tasks import TASKS
+from vimagen.sim.partitions import DEFAULT_SEED, PARTITION_TASKS
+from vimagen.sim.tasks import TASKS
 
 MB = 2 ** 20
 

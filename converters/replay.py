@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from vimagen.episode import run_episode
 from vimagen.records import Action
-from vimagen.world import World
+from vimagen.sim.episode import run_episode
+from vimagen.sim.world import World
 
 from .parse import first_action
 

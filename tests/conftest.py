@@ -9,7 +9,7 @@ os.environ.setdefault("VIMAGEN_CACHE", tempfile.mkdtemp(prefix="vimagen-cache-")
 
 @pytest.fixture(scope="session")
 def world():
-    from vimagen.world import World
+    from vimagen.sim.world import World
 
     w = World()
     yield w

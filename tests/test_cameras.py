@@ -3,7 +3,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from vimagen.cameras import FRONT, HEIGHT, TOP, WIDTH
+from vimagen.sim.cameras import FRONT, HEIGHT, TOP, WIDTH
 
 PUBLISHED = {
     "front": lambda x, y: ((y + 0.5) * 251 + 3, (x - 0.25) * 178 + 34),

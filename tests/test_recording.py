@@ -48,7 +48,7 @@ def test_rows_hold_what_the_episode_was(small_dataset):
 
 
 def test_shard_is_complete_or_absent(tmp_path, world):
-    from vimagen.episode import run_episode
+    from vimagen.sim.episode import run_episode
 
     ep = run_episode(world, "visual_manipulation", "train", 0)
     path = tmp_path / "x.parquet"

@@ -17,11 +17,11 @@ from typer.testing import CliRunner
 
 from vimagen.cli import app
 from vimagen.dataset import image, iter_episodes
-from vimagen.generate import Job, dispatch_order, episodes_per_task
-from vimagen.manifest import load_manifest
+from vimagen.generation.generate import Job, dispatch_order, episodes_per_task
+from vimagen.generation.manifest import load_manifest
+from vimagen.generation.stats import dataset_stats
+from vimagen.generation.validate import validate
 from vimagen.recorder import SCHEMA, GenerationConfig
-from vimagen.stats import dataset_stats
-from vimagen.validate import validate
 
 runner = CliRunner()
 TASKS = "rotate,visual_manipulation"

@@ -14,8 +14,8 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from vimagen import shapes
-from vimagen.shapes import SHAPES, ShapeAsset, shape_asset
+from vimagen.sim import shapes
+from vimagen.sim.shapes import SHAPES, ShapeAsset, shape_asset
 
 DRAGGED = [n for n, s in SHAPES.items() if s.category == "dragged"]
 RESTING = [n for n, s in SHAPES.items() if s.category in ("dragged", "box")]
@@ -338,7 +338,7 @@ def test_round_lies_flat_on_the_floor(assets, client, base):
 
 def test_files_are_byte_identical_on_regeneration(assets, tmp_path):
     again = {name: shapes.write_shape(name, tmp_path / "again") for name in SHAPES}
-    code = ("import sys; from pathlib import Path; from vimagen import shapes; "
+    code = ("import sys; from pathlib import Path; from vimagen.sim import shapes; "
             "[shapes.write_shape(n, Path(sys.argv[1])) for n in shapes.SHAPES]")
     root = Path(__file__).resolve().parents[1]
     subprocess.run([sys.executable, "-c", code, str(tmp_path / "fresh")], check=True, cwd=root,

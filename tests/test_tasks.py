@@ -4,12 +4,12 @@ import math
 import numpy as np
 import pytest
 
-from vimagen import effectors
-from vimagen.episode import make_task, run_episode
-from vimagen.partitions import PARTITION_TASKS
 from vimagen.recorder import episode_row
 from vimagen.records import Action
-from vimagen.tasks import TASKS
+from vimagen.sim import effectors
+from vimagen.sim.episode import make_task, run_episode
+from vimagen.sim.partitions import PARTITION_TASKS
+from vimagen.sim.tasks import TASKS
 
 CORE = ("visual_manipulation", "rotate", "follow_order", "sweep_without_exceeding")
 SEEDS = (0, 1, 2, 3, 4)
@@ -31,7 +31,7 @@ def test_oracle_solves(world, task):
 
 @pytest.mark.parametrize("task", CORE)
 def test_same_seed_same_bytes(world, task):
-    from vimagen.world import World
+    from vimagen.sim.world import World
 
     first = episode_row(run_episode(world, task, "train", 7), {})
     run_episode(world, "rotate", "train", 3)  # another episode in between must not matter

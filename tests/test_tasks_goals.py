@@ -3,13 +3,13 @@ pools."""
 import numpy as np
 import pytest
 
-from vimagen import effectors
-from vimagen.episode import make_task, run_episode
-from vimagen.partitions import PARTITION_TASKS, pools
 from vimagen.recorder import episode_row
-from vimagen.shapes import SHAPES
-from vimagen.tasks import TASKS
-from vimagen.textures import TEXTURES
+from vimagen.sim import effectors
+from vimagen.sim.episode import make_task, run_episode
+from vimagen.sim.partitions import PARTITION_TASKS, pools
+from vimagen.sim.shapes import SHAPES
+from vimagen.sim.tasks import TASKS
+from vimagen.sim.textures import TEXTURES
 
 GOAL_TASKS = ("scene_understanding", "rearrange", "rearrange_then_restore", "same_shape", "same_texture")
 TASK_PARTITIONS = [(t, p) for t in GOAL_TASKS for p in ("train", "L1", "L2", "L3", "L4") if t in PARTITION_TASKS[p]]

@@ -7,14 +7,14 @@ import re
 import numpy as np
 import pytest
 
-from vimagen import effectors
-from vimagen.cameras import TOP
-from vimagen.episode import make_task, run_episode
-from vimagen.partitions import pools
 from vimagen.records import Action
-from vimagen.tasks import TASKS
-from vimagen.tasks.follow_motion import CENTRE, POINTS, RADIUS
-from vimagen.tasks.manipulate_old_neighbor import DIRECTIONS, ROWS_X
+from vimagen.sim import effectors
+from vimagen.sim.cameras import TOP
+from vimagen.sim.episode import make_task, run_episode
+from vimagen.sim.partitions import pools
+from vimagen.sim.tasks import TASKS
+from vimagen.sim.tasks.follow_motion import CENTRE, POINTS, RADIUS
+from vimagen.sim.tasks.manipulate_old_neighbor import DIRECTIONS, ROWS_X
 
 PARTITION = {"follow_motion": "L4", "sweep_without_touching": "L4", "manipulate_old_neighbor": "train",
              "pick_in_order_then_restore": "train"}

@@ -4,12 +4,12 @@ import math
 import numpy as np
 import pytest
 
-from vimagen import effectors
-from vimagen.episode import make_task, run_episode
-from vimagen.partitions import DEFAULT_SEED, TEXTURE_SET_1, TEXTURE_SET_2, pools
 from vimagen.recorder import episode_row
-from vimagen.shapes import NO_SYMMETRY, SHAPES
-from vimagen.tasks._novel import (
+from vimagen.sim import effectors
+from vimagen.sim.episode import make_task, run_episode
+from vimagen.sim.partitions import DEFAULT_SEED, TEXTURE_SET_1, TEXTURE_SET_2, pools
+from vimagen.sim.shapes import NO_SYMMETRY, SHAPES
+from vimagen.sim.tasks._novel import (
     NEUTRAL_TEXTURE,
     NOVEL_ADJECTIVES,
     NOVEL_NOUNS,
@@ -17,9 +17,9 @@ from vimagen.tasks._novel import (
     TALL_EXTRA,
     adjective_pools,
 )
-from vimagen.tasks.novel_adj import INSTRUCTION, SUPPORTS
-from vimagen.tasks.twist import ANGLES
-from vimagen.textures import TEXTURES, dark_name, is_dark, light_name
+from vimagen.sim.tasks.novel_adj import INSTRUCTION, SUPPORTS
+from vimagen.sim.tasks.twist import ANGLES
+from vimagen.sim.textures import TEXTURES, dark_name, is_dark, light_name
 
 RUNS = [("novel_adj", p) for p in ("train", "L1", "L2", "L3")] + \
        [("novel_noun", p) for p in ("train", "L2", "L3")] + \
@@ -52,7 +52,7 @@ def test_oracle_solves(world, task, partition):
 
 @pytest.mark.parametrize("task", ["novel_adj", "twist"])
 def test_same_seed_same_bytes(world, task):
-    from vimagen.world import World
+    from vimagen.sim.world import World
 
     first = episode_row(run_episode(world, task, "train", 5), {})
     run_episode(world, task, "train", 6)  # another episode in between must not matter

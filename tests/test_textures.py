@@ -1,4 +1,4 @@
-"""Tests of vimagen.textures: names and sets, exact colours, determinism, dark variants, PNG cache."""
+"""Tests of vimagen.sim.textures: names and sets, exact colours, determinism, dark variants, PNG cache."""
 
 import hashlib
 import subprocess
@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from vimagen import textures as tx
+from vimagen.sim import textures as tx
 
 
 def test_names_are_the_49_of_vima():
@@ -52,7 +52,7 @@ def test_every_texture_is_a_128_rgb_tile(name):
 def test_same_bytes_every_run():
     names = ["granite", "magma", "red paisley", "blue swirl", "dark red and yellow stripe", "polka dot"]
     code = (
-        "import hashlib; from vimagen import textures as tx; "
+        "import hashlib; from vimagen.sim import textures as tx; "
         f"print(hashlib.sha256(b''.join(tx.texture_image(n).tobytes() for n in {names!r})).hexdigest())"
     )
     run = [sys.executable, "-c", code]

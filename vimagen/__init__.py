@@ -1,5 +1,5 @@
 """vimagen: VIMA-Bench-style tabletop data (our own PyBullet re-implementation) for vision-language policies."""
-from .quiet import silenced
+from vimagen.quiet import silenced
 
 __version__ = "0.1.0"
 GENERATOR_VERSION = f"vimagen-{__version__}"

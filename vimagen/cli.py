@@ -9,7 +9,7 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
-from .partitions import DEFAULT_SEED, PARTITION_TASKS, PARTITIONS, check_partition
+from vimagen.sim.partitions import DEFAULT_SEED, PARTITION_TASKS, PARTITIONS, check_partition
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Generate VIMA-style tabletop robot data and the conversation datasets trained on it.")
@@ -27,9 +27,8 @@ def fail(message: str, code: int = 2) -> None:
 
 
 def parse_tasks(spec: str, partition: str) -> tuple[str, ...]:
-    from .episode import check_task
-
-    from .tasks import TASKS
+    from vimagen.sim.episode import check_task
+    from vimagen.sim.tasks import TASKS
 
     if spec.strip() == "all":
         return tuple(t for t in PARTITION_TASKS[partition] if t in TASKS)
@@ -46,7 +45,7 @@ def parse_tasks(spec: str, partition: str) -> tuple[str, ...]:
 @app.command()
 def tasks() -> None:
     """List the registered tasks: group, end effector, step budget, partitions and prompt template."""
-    from .tasks import TASKS
+    from vimagen.sim.tasks import TASKS
 
     table = Table(title="vimagen tasks")
     for col in ("task", "group", "end effector", "steps", *PARTITIONS, "prompt template"):
@@ -78,11 +77,11 @@ def generate(
     overwrite: bool = typer.Option(False, help="Replace an output made with other options."),
 ) -> None:
     """Run the oracle and record successful episodes as Parquet shards, in parallel and resumably."""
-    from .backends import make_backend
-    from .generate import GenerationError, Job, run_job
-    from .manifest import load_manifest
-    from .progress import GenerationProgress
-    from .recorder import GenerationConfig
+    from vimagen.generation.backends import make_backend
+    from vimagen.generation.generate import GenerationError, Job, run_job
+    from vimagen.generation.manifest import load_manifest
+    from vimagen.generation.progress import GenerationProgress
+    from vimagen.recorder import GenerationConfig
 
     try:
         check_partition(partition)
@@ -129,7 +128,7 @@ def generate(
 @app.command()
 def stats(dataset: Path = typer.Argument(..., help="A generated dataset directory.")) -> None:
     """Episodes and actions per task and partition, oracle successes and failures, sizes."""
-    from .stats import COLUMNS, dataset_stats, rows
+    from vimagen.generation.stats import COLUMNS, dataset_stats, rows
 
     try:
         result = dataset_stats(dataset)
@@ -152,7 +151,7 @@ def stats(dataset: Path = typer.Argument(..., help="A generated dataset director
 @app.command()
 def validate(dataset: Path = typer.Argument(..., help="A generated (or converted) dataset directory.")) -> None:
     """Check every shard (schema, images, T+1 observations, actions in the workspace) and the manifest."""
-    from .validate import validate as check
+    from vimagen.generation.validate import validate as check
 
     if not dataset.is_dir():
         fail(f"dataset {dataset} does not exist")
@@ -170,7 +169,7 @@ def merge(
     inputs: list[Path] = typer.Argument(..., help="The outputs of every --shard-index of one command."),
 ) -> None:
     """Join the outputs of one job split with --shard-index/--num-shards into one dataset."""
-    from .merge import merge as join
+    from vimagen.generation.merge import merge as join
 
     try:
         manifest = join(out, inputs)
@@ -187,8 +186,8 @@ def show(
     out: Path = typer.Option(Path("episode.png"), help="Where to write the contact sheet (PNG)."),
 ) -> None:
     """Draw one episode as a contact sheet: prompt, prompt assets, every observation, actions drawn on them."""
-    from .dataset import load_episode
-    from .show import contact_sheet, write_png
+    from vimagen.dataset import load_episode
+    from vimagen.show import contact_sheet, write_png
 
     try:
         row = load_episode(dataset, episode)
@@ -199,7 +198,8 @@ def show(
 
 
 # Conversion commands live with the converters; their modules import nothing heavy until a command runs.
-from converters.cli import convert as _convert, export as _export  # noqa: E402
+from converters.cli import convert as _convert  # noqa: E402
+from converters.cli import export as _export
 
 app.command("convert")(_convert)
 app.command("export")(_export)

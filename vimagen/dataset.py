@@ -8,7 +8,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .recorder import decode_png
+from vimagen.recorder import decode_png
 
 
 def shard_paths(dataset: str | Path) -> list[Path]:

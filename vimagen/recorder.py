@@ -18,9 +18,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from datasets import ClassLabel, Features, Image, List, Value
 
-from . import GENERATOR_VERSION
-from .effectors import END_EFFECTORS
-from .records import Action, Episode, ObjectInfo, Observation, Pose, PromptAsset
+from vimagen import GENERATOR_VERSION
+from vimagen.records import Action, Episode, ObjectInfo, Observation, Pose, PromptAsset
+from vimagen.sim.effectors import END_EFFECTORS
 
 PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 3]
 SHARD_PATTERN = "{task}-{partition}-{unit:05d}.parquet"

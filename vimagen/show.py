@@ -7,8 +7,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .cameras import CAMERAS
-from .dataset import image
+from vimagen.dataset import image
+from vimagen.sim.cameras import CAMERAS
 
 _PAD = 6
 _FONT = cv2.FONT_HERSHEY_SIMPLEX

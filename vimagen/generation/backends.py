@@ -1,0 +1,205 @@
+"""Where units run: in this process, in local worker processes, or as Ray tasks. All give the same shards.
+
+Each backend's `run(units, out_dir, config)` is a generator yielding `EpisodeDone` after every seed tried and a
+`UnitResult` once that unit's shard is complete in `out_dir`; closing it stops every worker it started.
+
+Local workers are spawned processes (workers.py), each with its own PyBullet World.
+
+Ray tasks write their shard into a local temporary directory and return its bytes, which the driver writes into
+`out_dir`: the output lands on the driver's machine whatever the cluster's file systems.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+from vimagen.generation import workers
+from vimagen.generation.generate import EpisodeDone, GenerationError, UnitResult, WorkUnit, drive, iter_unit
+from vimagen.recorder import GenerationConfig
+from vimagen.sim.world import World
+
+BACKENDS = ("local", "ray")
+
+
+def default_workers() -> int:
+    """Every core this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+@dataclass(frozen=True)
+class WorkerFailed:
+    worker: int
+    message: str
+
+
+# --------------------------------------------------------------------------------------------- local
+class LocalBackend:
+    """`workers` processes on this machine. One worker (or one unit) runs in this process itself unless
+    `in_process` is False."""
+
+    def __init__(self, workers: int | None = None, in_process: bool | None = None):
+        self.workers = workers or default_workers()
+        self.in_process = in_process
+
+    def run(self, units: list[WorkUnit], out_dir: Path, config: GenerationConfig) -> Iterator:
+        here = self.in_process if self.in_process is not None else (self.workers == 1 or len(units) == 1)
+        yield from (self._run_here if here else self._run_pool)(units, out_dir, config)
+
+    def _run_here(self, units, out_dir, config) -> Iterator:
+        world = World()
+        try:
+            for unit in units:
+                yield (yield from iter_unit(unit, out_dir, config, world))
+        finally:
+            world.close()
+
+    def _run_pool(self, units, out_dir, config) -> Iterator:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        todo, events = ctx.Queue(), ctx.Queue()
+        for unit in units:
+            todo.put(unit)
+        n = min(self.workers, len(units))
+        for _ in range(n):
+            todo.put(None)
+        procs = [ctx.Process(target=workers.main, name=f"vimagen-worker-{i}", daemon=True,
+                             args=(i, os.getpid(), todo, events, str(out_dir), config.to_dict()))
+                 for i in range(n)]
+        for proc in procs:
+            proc.start()
+        try:
+            left = len(units)
+            while left:
+                try:
+                    event = events.get(timeout=0.5)
+                except queue.Empty:
+                    for i, proc in enumerate(procs):
+                        if proc.exitcode not in (None, 0):
+                            raise GenerationError(f"worker {i} died (exit code {proc.exitcode}); run the same "
+                                                  f"command again to resume") from None
+                    continue
+                if isinstance(event, WorkerFailed):
+                    raise GenerationError(f"worker {event.worker}: {event.message}")
+                if isinstance(event, UnitResult):
+                    left -= 1
+                yield event
+            for proc in procs:  # all done: the workers are leaving on their own
+                proc.join(10)
+        finally:
+            for proc in procs:
+                if proc.is_alive():
+                    proc.terminate()
+            for proc in procs:
+                proc.join(10)
+                if proc.is_alive():
+                    proc.kill()
+                    proc.join()
+            for q in (todo, events):
+                q.cancel_join_thread()
+                q.close()
+
+
+# ----------------------------------------------------------------------------------------------- ray
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("--backend ray needs Ray: pip install 'vimagen[ray]'") from None
+    return ray
+
+
+class RayBackend:
+    """Every unit a Ray task (one CPU each) on the cluster at `address`, or on a local Ray of `workers` CPUs
+    started for the run (and stopped after it). A Ray already initialised in this process is used as it is."""
+
+    def __init__(self, address: str | None = None, workers: int | None = None):
+        self.address = address
+        self.workers = workers or default_workers()
+
+    def run(self, units: list[WorkUnit], out_dir: Path, config: GenerationConfig) -> Iterator:
+        ray = import_ray()
+        from ray.util.queue import Queue
+
+        started = not ray.is_initialized()
+        if started:
+            if self.address:
+                ray.init(address=self.address, log_to_driver=False, logging_level=logging.WARNING)
+            else:
+                ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False,
+                         logging_level=logging.WARNING)
+        progress = Queue(actor_options={"num_cpus": 0})
+        task = ray.remote(num_cpus=1, max_retries=2)(_ray_unit)
+        refs = {task.remote(u, config, progress): u for u in units}
+        try:
+            while refs:
+                ready, _ = ray.wait(list(refs), num_returns=1, timeout=0.25)
+                yield from _drain(progress)
+                for ref in ready:
+                    unit = refs.pop(ref)
+                    try:
+                        result, data = ray.get(ref)
+                    except Exception as err:  # RayTaskError wraps the worker's exception
+                        cause = getattr(err, "cause", None) or err
+                        raise GenerationError(f"ray task for {unit.shard_name} failed: "
+                                              f"{type(cause).__name__}: {str(cause).splitlines()[0]}") from None
+                    write_bytes_atomic(Path(out_dir) / unit.shard_name, data)
+                    yield from _drain(progress)
+                    yield result
+        finally:
+            for ref in refs:
+                ray.cancel(ref, force=True)
+            progress.shutdown(force=True)
+            if started:
+                ray.shutdown()
+
+
+def _drain(progress) -> Iterator[EpisodeDone]:
+    while not progress.empty():
+        yield from progress.get_nowait_batch(progress.qsize())
+
+
+_RAY_WORLD: World | None = None  # one per Ray worker process, kept across its tasks
+
+
+def _ray_unit(unit: WorkUnit, config: GenerationConfig, progress) -> tuple[UnitResult, bytes]:
+    global _RAY_WORLD
+    if _RAY_WORLD is None:
+        _RAY_WORLD = World()
+    with tempfile.TemporaryDirectory(prefix="vimagen-ray-") as tmp:
+        result = drive(iter_unit(unit, Path(tmp), config, _RAY_WORLD), progress.put_nowait)
+        return result, (Path(tmp) / unit.shard_name).read_bytes()
+
+
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def make_backend(name: str, workers: int | None = None, ray_address: str | None = None):
+    if name not in BACKENDS:
+        raise ValueError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
+    if ray_address and name != "ray":
+        raise ValueError("--ray-address needs --backend ray")
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers must be at least 1 (got {workers})")
+    if name == "ray":
+        import_ray()
+        return RayBackend(ray_address, workers)
+    return LocalBackend(workers)

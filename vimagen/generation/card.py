@@ -1,0 +1,73 @@
+"""The dataset card: README.md in the output, with its counts and the exact command that makes it again."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from vimagen import GENERATOR_VERSION
+from vimagen.generation.manifest import CARD, Manifest
+from vimagen.generation.stats import COLUMNS, dataset_stats, human_bytes, rows
+
+
+def card_text(out_dir: Path, manifest: Manifest) -> str:
+    stats = dataset_stats(out_dir)
+    job = manifest.job
+    total = stats.total()
+    table = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    table += ["| " + " | ".join(r) + " |" for r in rows(stats)]
+    reasons = [f"- {count} x {reason}" for reason, count in total.reasons.most_common(10)]
+    split = (f"\nThis directory is shard {job['shard_index']} of {job['num_shards']} of the job; "
+             f"`vimagen merge` joins the {job['num_shards']} outputs.\n" if job["num_shards"] > 1 else "")
+    return f"""---
+configs:
+- config_name: default
+  data_files: "*.parquet"
+tags:
+- robotics
+- vima-bench
+- pybullet
+- synthetic
+---
+# {out_dir.name}
+
+{total.episodes} successful oracle episodes ({total.actions} actions) of {len(job['tasks'])} VIMA-Bench-style
+tabletop tasks, partition `{job['partition']}`, made by {job['generator_version']} (vimagen's own PyBullet
+re-implementation of VIMA-Bench, not VIMA-Bench itself) with:
+
+    {manifest.command}
+
+The same command gives the same bytes on any number of workers or machines. `--n` episodes are spread evenly over
+the tasks (the first n % tasks get one more); unit u of a task ({job['unit_size']} episodes at most) tries seeds
+{job['seed']} + u * {job['seed_stride']} onwards and keeps the successful ones.
+{split}
+## Contents
+
+{chr(10).join(table)}
+
+{len(stats.groups)} task/partition groups, {total.shards} shards, {human_bytes(total.bytes)} in all.
+Oracle failures (seeds whose scripted episode did not succeed, never retried; each is listed with its seed and
+reason in `manifest.json`), most frequent first:
+
+{chr(10).join(reasons) if reasons else "- none"}
+
+## Loading
+
+```python
+import datasets
+ds = datasets.load_dataset("parquet", data_files="{out_dir.name}/*.parquet", split="train")
+ep = ds[0]  # prompt, prompt_assets, observations (RGB and segmentation, front and top), actions, objects
+```
+
+Every row is one episode: T actions and T + 1 observations (256x128 PNG images, segmentation values are PyBullet
+body ids listed in `objects`), suction or spatula `end_effector`, the drawn `task_info` and the generation
+`config` as JSON. `vimagen stats` and `vimagen validate` read this directory; `vimagen show` draws an episode.
+
+Card written by {GENERATOR_VERSION}.
+"""
+
+
+def write_card(out_dir: Path, manifest: Manifest) -> None:
+    path = Path(out_dir) / CARD
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(card_text(Path(out_dir), manifest))
+    tmp.replace(path)

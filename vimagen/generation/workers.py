@@ -1,0 +1,56 @@
+"""The local worker process: takes units from a queue, runs them with its own World, reports on another queue.
+
+Spawned, not forked (the parent runs the progress display's thread). A worker ignores Ctrl-C, which the parent
+handles by terminating it; SIGTERM makes it exit through its `finally` blocks, so no temporary shard is left; on
+Linux it dies with the parent (PR_SET_PDEATHSIG), so `kill -9` of the parent leaves no worker writing into an
+output that is being resumed. Importing the vimagen package silences PyBullet's build banner, which would cut
+through the progress display.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import traceback
+
+
+def main(index: int, parent: int, todo, events, out_dir: str, config: dict) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _sigterm)
+    _die_with_parent(parent)
+    from pathlib import Path
+
+    from vimagen.generation.backends import WorkerFailed
+    from vimagen.generation.generate import GenerationError, drive, iter_unit
+    from vimagen.recorder import GenerationConfig
+    from vimagen.sim.world import World
+
+    config = GenerationConfig(**{**config, "tasks": tuple(config["tasks"])})
+    world = World()
+    try:
+        while (unit := todo.get()) is not None:
+            events.put(drive(iter_unit(unit, Path(out_dir), config, world, index), events.put))
+    except SystemExit:
+        raise
+    except BaseException as err:  # reported to the parent, which stops the run
+        if not isinstance(err, GenerationError):
+            traceback.print_exc()  # the worker shares the parent's stderr
+        events.put(WorkerFailed(index, str(err) if isinstance(err, GenerationError) else
+                                f"{type(err).__name__}: {err}"))
+    finally:
+        world.close()
+        # Past here nothing is half-written: a SIGTERM during interpreter shutdown may simply end the process.
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _die_with_parent(parent: int) -> None:
+    if sys.platform.startswith("linux"):
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:  # the parent died before prctl
+        os._exit(1)
+
+
+def _sigterm(signum, frame) -> None:
+    raise SystemExit(128 + signum)

@@ -1,0 +1,226 @@
+"""What every task shares: goals, success and failure checks, the generic oracle, prompt-asset helpers, registry.
+
+A task module subclasses `Task`, sets its class attributes (name, prompt template, end effector, step budget) and
+writes `reset`, which builds the scene from `self.rng`, sets `self.stages` (lists of `PlaceGoal`, done in order) and
+returns the prompt and its assets. Tasks whose success is not "objects at targets" override `evaluate` and `oracle`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from vimagen.records import Action, ObjectInfo, Observation, PromptAsset, Status, yaw_quaternion
+from vimagen.sim.effectors import SUCTION
+from vimagen.sim.partitions import DEFAULT_POOL_PARTITIONS, Pools
+from vimagen.sim.shapes import SHAPES
+from vimagen.sim.world import World
+
+ROTATION_TOLERANCE = math.radians(15)
+PICK_MARGIN = 0.006  # metres around a pick point that must also lie on the object
+_RING = np.array([[0.0, 0.0]] + [[PICK_MARGIN * math.cos(a), PICK_MARGIN * math.sin(a)]
+                                 for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)])
+TASKS: dict[str, type[Task]] = {}
+
+
+def register_task(cls: type[Task]) -> type[Task]:
+    if cls.name in TASKS:
+        raise ValueError(f"task {cls.name!r} registered twice")
+    TASKS[cls.name] = cls
+    return cls
+
+
+class SceneError(RuntimeError):
+    """The drawn scene cannot be built (no free spot left); the seed is counted as a failure."""
+
+
+def angle_diff(a: float, b: float, period: float = 2 * math.pi) -> float:
+    """Signed smallest difference a - b modulo `period`."""
+    d = (a - b) % period
+    return d - period if d > period / 2 else d
+
+
+@dataclass
+class PlaceGoal:
+    """Object `obj_id` must rest within `tolerance` of `target` (x, y); where `yaw` is set, its yaw must also match
+    within 15 degrees modulo the shape's rotational symmetry. With `target_obj` the target follows that object."""
+
+    obj_id: int
+    target: tuple[float, float]
+    tolerance: float
+    yaw: float | None = None
+    target_obj: int | None = None
+
+
+class Task:
+    name: ClassVar[str]
+    template: ClassVar[str]
+    group: ClassVar[str]
+    end_effector: ClassVar[str] = SUCTION
+    max_steps: ClassVar[int]  # the oracle's step budget
+    # The task's own VIMA default for dragged textures, used on levels that leave textures at their defaults
+    # (L3, L4); None: the default half that `partitions.pools` gives.
+    default_dragged_textures: ClassVar[tuple[str, ...] | None] = None
+
+    def __init__(self, world: World, rng: np.random.Generator, pools: Pools):
+        self.world = world
+        self.rng = rng
+        self.pools = pools
+        self.stages: list[list[PlaceGoal]] = []
+        self.stage = 0  # index of the first stage not yet completed
+        self.info: dict = {}  # what the task drew, recorded with the episode
+
+    @property
+    def dragged_textures(self) -> tuple[str, ...]:
+        """The textures this task's dragged objects may take in its partition."""
+        if self.default_dragged_textures is not None and self.pools.partition in DEFAULT_POOL_PARTITIONS:
+            return self.default_dragged_textures
+        return self.pools.dragged_textures
+
+    # ------------------------------------------------------------ to write
+    def reset(self) -> tuple[str, list[PromptAsset]]:
+        """Build the scene, set the goals; return the prompt (image placeholders kept as {name}) and assets."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------ checks
+    def goal_reached(self, goal: PlaceGoal) -> bool:
+        w = self.world
+        target = w.xy(goal.target_obj) if goal.target_obj is not None else np.asarray(goal.target)
+        if np.linalg.norm(w.xy(goal.obj_id) - target) > goal.tolerance:
+            return False
+        if goal.yaw is not None:
+            period = SHAPES[w.info(goal.obj_id).shape].symmetry
+            if abs(angle_diff(w.pose(goal.obj_id).yaw, goal.yaw, period)) > ROTATION_TOLERANCE:
+                return False
+        return True
+
+    def failure(self) -> str | None:
+        """Why the episode can no longer succeed, or None. Default: a goal object left the workspace."""
+        w = self.world
+        goals = [g for stage in self.stages for g in stage]
+        for goal in goals:
+            if not w.in_workspace(goal.obj_id):
+                return f"{w.info(goal.obj_id).description} left the workspace"
+        # A distractor must not land on a base that is a target.
+        bases = {g.target_obj for g in goals if g.target_obj is not None}
+        for info in w.objects:
+            if info.role == "distractor" and w.is_movable(info.obj_id):
+                for base in bases:
+                    if np.linalg.norm(w.xy(info.obj_id) - w.xy(base)) <= min(g.tolerance for g in goals):
+                        return f"distractor {info.description} is on the {w.info(base).description}"
+        return None
+
+    def evaluate(self) -> Status:
+        """Advance through completed stages; success when every stage is done and nothing failed."""
+        reason = self.failure()
+        if reason is not None:
+            return Status(False, reason)
+        while self.stage < len(self.stages) and all(self.goal_reached(g) for g in self.stages[self.stage]):
+            self.stage += 1
+        return Status(self.stage >= len(self.stages))
+
+    def after_action(self, action: Action, moved: int) -> None:
+        """Hook called after each executed action with the id of the object actually moved (-1 if none)."""
+
+    # ------------------------------------------------------------ oracle
+    def oracle(self) -> Action:
+        """Move the unreached goal object of the current stage farthest from its target exactly onto it."""
+        stage = self.stages[self.stage]
+        w = self.world
+        pending = [g for g in stage if not self.goal_reached(g)]
+        goal = max(pending, key=lambda g: np.linalg.norm(w.xy(g.obj_id) - self._target_xy(g)))
+        yaw = None if goal.yaw is None else goal.yaw
+        return self.place_action(goal.obj_id, self._target_xy(goal), yaw)
+
+    def _target_xy(self, goal: PlaceGoal) -> np.ndarray:
+        return self.world.xy(goal.target_obj) if goal.target_obj is not None else np.asarray(goal.target, float)
+
+    def place_action(self, obj_id: int, target_xy, target_yaw: float | None = None) -> Action:
+        """Pick `obj_id` at a point on its top surface and place it so that its centre lands on `target_xy`
+        (turned to `target_yaw` modulo its symmetry, when given)."""
+        w = self.world
+        centre = w.xy(obj_id)
+        pick = self.pick_point(obj_id)
+        dyaw = 0.0
+        if target_yaw is not None:
+            period = SHAPES[w.info(obj_id).shape].symmetry
+            dyaw = angle_diff(target_yaw, w.pose(obj_id).yaw, period)
+        c, s = math.cos(dyaw), math.sin(dyaw)
+        off = pick - centre
+        place = np.asarray(target_xy, float) + (c * off[0] - s * off[1], s * off[0] + c * off[1])
+        return Action(tuple(map(float, pick)), tuple(map(float, place)), pose1_rotation=yaw_quaternion(dyaw),
+                      obj_id=obj_id)
+
+    def pick_point(self, obj_id: int) -> np.ndarray:
+        """The point of the object's top surface nearest its centre where a ray from above, and the rays on a
+        ring of PICK_MARGIN around it, all hit the object first. The margin keeps the pick on the object when a
+        policy's answer rounds the point to the nearest image pixel (about 4 mm)."""
+        w = self.world
+        lo, hi = w.bc.getAABB(obj_id)
+        centre = w.xy(obj_id)
+        g = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], 15), np.linspace(lo[1], hi[1], 15)), -1).reshape(-1, 2)
+        g = np.vstack([centre[None], g[np.argsort(np.linalg.norm(g - centre, axis=1), kind="stable")]])
+        rays = (g[:, None, :] + _RING[None, :, :]).reshape(-1, 2)
+        hits = w.bc.rayTestBatch([(x, y, 1.0) for x, y in rays], [(x, y, -0.05) for x, y in rays])
+        on_object = np.array([h[0] == obj_id for h in hits]).reshape(len(g), len(_RING))
+        score = on_object.sum(axis=1)
+        return g[int(np.argmax(score))]  # the first point (nearest the centre) with the best score
+
+    # ------------------------------------------------------- scene helpers
+    def choice(self, options, size: int | None = None, replace: bool = False):
+        """Random element(s) of a sequence, as Python values."""
+        options = list(options)
+        if size is None:
+            return options[int(self.rng.integers(len(options)))]
+        idx = self.rng.choice(len(options), size=size, replace=replace)
+        return [options[int(i)] for i in idx]
+
+    def spawn(self, shape: str, texture: str, role: str, scale=1.0, position=None, yaw: float | None = None,
+              bounds=None) -> ObjectInfo:
+        """Add an object at `position`, or at a random free spot with a random yaw."""
+        w = self.world
+        if position is None:
+            scale3 = (scale,) * 3 if np.isscalar(scale) else scale
+            size = tuple(a * k for a, k in zip(SHAPES[shape].size, scale3))
+            pose = w.sample_free_pose(self.rng, size, yaw=yaw, bounds=bounds)
+            if pose is None:
+                raise SceneError(f"no free spot for {texture} {shape}")
+            position, yaw = pose[:2], pose[2]
+        elif yaw is None:
+            yaw = float(self.rng.uniform(-math.pi, math.pi))
+        return w.add_object(shape, texture, position, yaw=yaw, scale=scale, role=role)
+
+    def distinct_look(self, shape: str, texture: str) -> tuple[str, str]:
+        """A (shape, texture) from the dragged pools that differs from the given one."""
+        p = self.pools
+        while True:
+            other = (self.choice(p.dragged_shapes), self.choice(self.dragged_textures))
+            if other != (shape, texture):
+                return other
+
+    def object_asset(self, name: str, info: ObjectInfo) -> PromptAsset:
+        return PromptAsset(name, "object", self.world.render_object_asset(info), [info])
+
+    def scene_asset(self, name: str, poses: dict[int, tuple] | None = None,
+                    objects: list[ObjectInfo] | None = None, only: list[int] | None = None) -> PromptAsset:
+        """The table with its objects, those in `poses` moved to (x, y[, z], yaw) for the picture only.
+
+        With `only`, every other movable object is out of the picture. `objects` are the infos the asset
+        lists (default: every object shown).
+        """
+        w = self.world
+        hidden = [i for i in w.bodies if only is not None and i not in only and w.is_movable(i)]
+        moved = set(poses or {}) | set(hidden)
+        saved = {i: w.pose(i) for i in moved}
+        for k, i in enumerate(hidden):
+            w.set_pose(i, (10.0 + k, 10.0, 0.5))  # far outside both cameras
+        for i, pose in (poses or {}).items():
+            w.set_pose(i, pose[:-1], yaw=pose[-1])
+        image: Observation = w.observe()
+        for i, pose in saved.items():
+            w.bc.resetBasePositionAndOrientation(i, pose.position, pose.rotation)
+        if objects is None:
+            objects = [o for o in w.objects if o.obj_id not in hidden]
+        return PromptAsset(name, "scene", image, objects)

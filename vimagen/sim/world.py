@@ -1,0 +1,321 @@
+"""The tabletop world: one PyBullet DIRECT client holding VIMA's workspace, its objects and its two cameras.
+
+A world is made once per process and `reset` for every episode; reset clears the simulation completely, so an
+episode's physics never depends on the episodes run before it (same seed, same bytes, whatever the worker).
+Shape files and textures are generated once and cached on disk (see shapes.py and textures.py); renders of lone
+objects for "object" prompt assets are cached in memory, since the same object looks the same in every episode.
+"""
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+from pybullet_utils.bullet_client import BulletClient
+
+from vimagen.quiet import silenced
+from vimagen.records import ObjectInfo, Observation, Pose, yaw_quaternion
+from vimagen.sim import shapes, textures
+from vimagen.sim.cameras import CAMERAS, HEIGHT, WIDTH, Camera
+
+# VIMA's workspace (robot frame, metres).
+X_BOUNDS = (0.25, 0.75)
+Y_BOUNDS = (-0.5, 0.5)
+WORKSPACE_CENTRE = (0.5, 0.0)
+TIME_STEP = 1.0 / 240.0
+PLANE_ID, TABLE_ID = 0, 1  # body ids after reset, also their segmentation values
+NO_OBJECT = 255  # segmentation value of pixels showing nothing (object assets' background)
+
+_TABLE_RGBA = (0.2, 0.2, 0.2, 1.0)
+_LIGHT = dict(lightDirection=(1.0, 0.4, 2.0), lightAmbientCoeff=0.6, lightDiffuseCoeff=0.45,
+              lightSpecularCoeff=0.05, shadow=0)
+
+
+@dataclass
+class _Body:
+    info: ObjectInfo
+    scale: tuple[float, float, float]
+    mass: float
+
+
+class World:
+    """PyBullet scene of one episode. Every object is registered with its ObjectInfo."""
+
+    def __init__(self, asset_cache_size: int = 4096):
+        self.bc = _connect()
+        self._studio: BulletClient | None = None  # second client for lone-object renders
+        self._asset_cache: OrderedDict = OrderedDict()
+        self._asset_cache_size = asset_cache_size
+        self.bodies: dict[int, _Body] = {}
+        self._textures: dict[str, int] = {}
+        self.reset()
+
+    # ---------------------------------------------------------------- scene
+    def reset(self) -> None:
+        bc = self.bc
+        bc.resetSimulation()
+        bc.setGravity(0, 0, -9.8)
+        bc.setTimeStep(TIME_STEP)
+        bc.setPhysicsEngineParameter(numSolverIterations=20, deterministicOverlappingPairs=1)
+        self.bodies.clear()
+        self._textures.clear()
+        # As in VIMA the plane has no visual: beyond the workspace the images show white (segmentation 255).
+        plane = bc.createMultiBody(
+            0, bc.createCollisionShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01)),
+            bc.createVisualShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01), rgbaColor=(1, 1, 1, 0)), (0, 0, -0.0115))
+        half = ((X_BOUNDS[1] - X_BOUNDS[0]) / 2, (Y_BOUNDS[1] - Y_BOUNDS[0]) / 2, 0.0005)
+        table = bc.createMultiBody(
+            0, bc.createCollisionShape(p.GEOM_BOX, halfExtents=half),
+            bc.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=_TABLE_RGBA),
+            (WORKSPACE_CENTRE[0], WORKSPACE_CENTRE[1], -0.0005))
+        assert (plane, table) == (PLANE_ID, TABLE_ID)
+        for body in (plane, table):
+            bc.changeDynamics(body, -1, lateralFriction=0.6, restitution=0.0)
+
+    def _texture(self, name: str) -> int:
+        if name not in self._textures:
+            self._textures[name] = self.bc.loadTexture(str(textures.texture_path(name)))
+        return self._textures[name]
+
+    def add_object(self, shape: str, texture: str, position: tuple[float, float] | tuple[float, float, float],
+                   yaw: float = 0.0, scale: float | tuple[float, float, float] = 1.0, role: str = "dragged",
+                   fixed: bool | None = None) -> ObjectInfo:
+        """Spawn `shape` with `texture`. A 2D position rests the object on the table (z = half its height).
+
+        `scale` multiplies the shape's nominal size per axis. Bases and sweep parts are fixed unless told.
+        """
+        asset = shapes.shape_asset(shape)
+        scale3 = (scale,) * 3 if np.isscalar(scale) else tuple(scale)
+        size = tuple(float(s * k) for s, k in zip(asset.spec.size, scale3))
+        if len(position) == 2:
+            position = (position[0], position[1], size[2] / 2)
+        if fixed is None:
+            fixed = asset.spec.mass == 0.0
+        mass = 0.0 if fixed else (asset.spec.mass or 0.1)
+        bc = self.bc
+        col = bc.createCollisionShape(p.GEOM_MESH, fileName=str(asset.collision_path), meshScale=scale3)
+        vis = bc.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=scale3)
+        body = bc.createMultiBody(mass, col, vis, position, yaw_quaternion(yaw))
+        bc.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1), textureUniqueId=self._texture(texture))
+        bc.changeDynamics(body, -1, lateralFriction=0.6, spinningFriction=0.002, rollingFriction=0.0001,
+                          restitution=0.0, linearDamping=0.04, angularDamping=0.04)
+        info = ObjectInfo(body, shape, texture, size, role, self.pose(body))
+        self.bodies[body] = _Body(info, scale3, mass)
+        return info
+
+    def remove_object(self, obj_id: int) -> None:
+        """Take an object out again (objects that appear only in a prompt picture)."""
+        self.bc.removeBody(obj_id)
+        del self.bodies[obj_id]
+
+    @property
+    def objects(self) -> list[ObjectInfo]:
+        return [b.info for b in self.bodies.values()]
+
+    def info(self, obj_id: int) -> ObjectInfo:
+        return self.bodies[obj_id].info
+
+    def is_movable(self, obj_id: int) -> bool:
+        return obj_id in self.bodies and self.bodies[obj_id].mass > 0
+
+    def pose(self, obj_id: int) -> Pose:
+        pos, orn = self.bc.getBasePositionAndOrientation(obj_id)
+        return Pose(tuple(pos), tuple(orn))
+
+    def set_pose(self, obj_id: int, position, yaw: float | None = None, rotation=None) -> None:
+        if rotation is None:
+            rotation = yaw_quaternion(yaw) if yaw is not None else self.pose(obj_id).rotation
+        if len(position) == 2:
+            position = (position[0], position[1], self.info(obj_id).size[2] / 2)
+        self.bc.resetBasePositionAndOrientation(obj_id, position, rotation)
+        self.bc.resetBaseVelocity(obj_id, (0, 0, 0), (0, 0, 0))
+
+    def xy(self, obj_id: int) -> np.ndarray:
+        return np.asarray(self.pose(obj_id).position[:2])
+
+    def in_workspace(self, obj_id: int) -> bool:
+        x, y, z = self.pose(obj_id).position
+        return X_BOUNDS[0] <= x <= X_BOUNDS[1] and Y_BOUNDS[0] <= y <= Y_BOUNDS[1] and z > -0.05
+
+    def finalize_objects(self) -> list[ObjectInfo]:
+        """Object infos with their final poses (pose_after)."""
+        for obj_id, body in self.bodies.items():
+            body.info.pose_after = self.pose(obj_id)
+        return self.objects
+
+    # -------------------------------------------------------------- sampling
+    def footprint(self, obj_id: int) -> np.ndarray:
+        """Corners (4, 2) of the object's footprint rectangle at its current pose."""
+        info = self.info(obj_id)
+        return _rectangle(self.xy(obj_id), info.size[:2], self.pose(obj_id).yaw)
+
+    def sample_free_pose(self, rng: np.random.Generator, size: tuple[float, float, float],
+                         yaw: float | None = None, margin: float = 0.01, bounds: tuple | None = None,
+                         tries: int = 300) -> tuple[float, float, float] | None:
+        """A uniformly random (x, y, yaw) where a footprint of `size` lies inside the workspace (or `bounds`)
+        without overlapping any existing object's footprint (rectangles, `margin` apart). None if none found.
+        The yaw is drawn uniformly unless given."""
+        (x0, x1), (y0, y1) = bounds or (X_BOUNDS, Y_BOUNDS)
+        others = [self.footprint(i) for i in self.bodies]
+        grown = (size[0] + margin, size[1] + margin)
+        for _ in range(tries):
+            theta = float(rng.uniform(-math.pi, math.pi)) if yaw is None else yaw
+            xy = (float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)))
+            rect = _rectangle(xy, size[:2], theta)
+            if rect[:, 0].min() < x0 or rect[:, 0].max() > x1 or rect[:, 1].min() < y0 or rect[:, 1].max() > y1:
+                continue
+            test = _rectangle(xy, grown, theta)
+            if not any(_overlap(test, o) for o in others):
+                return xy[0], xy[1], theta
+        return None
+
+    # ------------------------------------------------------------- physics
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            self.bc.stepSimulation()
+
+    def settle(self, max_steps: int = 480, check_every: int = 12, lin_tol: float = 5e-3,
+               ang_tol: float = 5e-2) -> int:
+        """Simulate until every movable object is still (or `max_steps`); returns the steps taken."""
+        movable = [i for i, b in self.bodies.items() if b.mass > 0]
+        steps = 0
+        while steps < max_steps:
+            self.step(check_every)
+            steps += check_every
+            still = True
+            for i in movable:
+                lin, ang = self.bc.getBaseVelocity(i)
+                if max(map(abs, lin)) > lin_tol or max(map(abs, ang)) > ang_tol:
+                    still = False
+                    break
+            if still:
+                break
+        return steps
+
+    def surface_height(self, xy_points: np.ndarray, ignore: int | None = None) -> float:
+        """Highest surface z under any of the given (x, y) points (table top is 0)."""
+        starts = [(x, y, 1.0) for x, y in xy_points]
+        ends = [(x, y, -0.05) for x, y in xy_points]
+        best = 0.0
+        for hit in self.bc.rayTestBatch(starts, ends):
+            body, z = hit[0], hit[3][2]
+            if body >= 0 and body != ignore:
+                best = max(best, z)
+        return best
+
+    def top_body_at(self, x: float, y: float) -> tuple[int, float]:
+        """The body first hit by a ray straight down at (x, y), and the hit height."""
+        hit = self.bc.rayTest((x, y, 1.0), (x, y, -0.05))[0]
+        return hit[0], hit[3][2]
+
+    # ------------------------------------------------------------ rendering
+    def render(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+        return _render(self.bc, camera)
+
+    def observe(self) -> Observation:
+        rgb_f, seg_f = self.render(CAMERAS["front"])
+        rgb_t, seg_t = self.render(CAMERAS["top"])
+        return Observation(rgb_f, rgb_t, seg_f, seg_t)
+
+    def render_object_asset(self, info: ObjectInfo, display_scale: float = 1.0, texture: str | None = None,
+                            scale: tuple[float, float, float] | None = None) -> Observation:
+        """The object alone, centred in the workspace at yaw 0, on white, seen by both cameras.
+
+        `display_scale` enlarges it in the picture (tiny objects such as the sweeps' small blocks); `texture` and
+        `scale` show it in another texture (e.g. the neutral grey) or size than its own."""
+        if scale is None:
+            scale = self.bodies[info.obj_id].scale if info.obj_id in self.bodies else \
+                tuple(s / n for s, n in zip(info.size, shapes.SHAPES[info.shape].size))
+        key = (info.shape, texture or info.texture, tuple(float(k * display_scale) for k in scale))
+        cached = self._asset_cache.get(key)
+        if cached is None:
+            cached = self._render_lone(*key)
+            self._asset_cache[key] = cached
+            if len(self._asset_cache) > self._asset_cache_size:
+                self._asset_cache.popitem(last=False)
+        else:
+            self._asset_cache.move_to_end(key)
+        (rgb_f, segm_f), (rgb_t, segm_t) = (view.expand(info.obj_id) for view in cached)
+        return Observation(rgb_f, rgb_t, segm_f, segm_t)
+
+    def _render_lone(self, shape: str, texture: str, scale3: tuple[float, float, float]):
+        if self._studio is None:
+            self._studio = _connect()
+        st = self._studio
+        st.resetSimulation()
+        asset = shapes.shape_asset(shape)
+        vis = st.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=scale3)
+        height = asset.spec.size[2] * scale3[2]
+        body = st.createMultiBody(0, -1, vis, (WORKSPACE_CENTRE[0], WORKSPACE_CENTRE[1], height / 2))
+        st.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1),
+                             textureUniqueId=st.loadTexture(str(textures.texture_path(texture))))
+        return tuple(_LoneView.crop(*_render(st, cam), body) for cam in (CAMERAS["front"], CAMERAS["top"]))
+
+    def close(self) -> None:
+        for client in (self.bc, self._studio):
+            if client is not None:
+                client.disconnect()
+
+
+def _connect() -> BulletClient:
+    """A DIRECT client, without the banner PyBullet's C code prints to stdout on connecting."""
+    with silenced(1):
+        return BulletClient(connection_mode=p.DIRECT)
+
+
+def _render(bc: BulletClient, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    _, _, rgba, _, seg = bc.getCameraImage(WIDTH, HEIGHT, camera.view_matrix, camera.projection_matrix,
+                                           renderer=p.ER_TINY_RENDERER, **_LIGHT)
+    rgb = np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(HEIGHT, WIDTH, 4)[:, :, :3])
+    seg = np.asarray(seg, dtype=np.int32).reshape(HEIGHT, WIDTH)
+    segm = np.where(seg < 0, NO_OBJECT, seg & ((1 << 24) - 1)).astype(np.uint8)
+    return rgb, segm
+
+
+@dataclass(frozen=True)
+class _LoneView:
+    """A lone-object render kept small: only the object's bounding box of pixels (the rest is white)."""
+
+    top: int
+    left: int
+    rgb: np.ndarray
+    mask: np.ndarray
+
+    @classmethod
+    def crop(cls, rgb: np.ndarray, segm: np.ndarray, body: int) -> "_LoneView":
+        mask = segm == body
+        rows, cols = np.nonzero(mask)
+        if len(rows) == 0:
+            return cls(0, 0, np.zeros((0, 0, 3), np.uint8), np.zeros((0, 0), bool))
+        r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+        return cls(int(r0), int(c0), rgb[r0:r1, c0:c1].copy(), mask[r0:r1, c0:c1].copy())
+
+    def expand(self, obj_id: int) -> tuple[np.ndarray, np.ndarray]:
+        rgb = np.full((HEIGHT, WIDTH, 3), 255, np.uint8)
+        segm = np.full((HEIGHT, WIDTH), NO_OBJECT, np.uint8)
+        h, w = self.mask.shape
+        window = (slice(self.top, self.top + h), slice(self.left, self.left + w))
+        rgb[window][self.mask] = self.rgb[self.mask]
+        segm[window][self.mask] = obj_id
+        return rgb, segm
+
+
+def _rectangle(centre, size, yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    hx, hy = size[0] / 2, size[1] / 2
+    local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+    return np.asarray(centre) + local @ np.array([[c, s], [-s, c]])
+
+
+def _overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two convex polygons overlap (separating axis test)."""
+    for poly in (a, b):
+        edges = np.roll(poly, -1, axis=0) - poly
+        for ex, ey in edges:
+            axis = np.array([-ey, ex])
+            pa, pb = a @ axis, b @ axis
+            if pa.max() < pb.min() or pb.max() < pa.min():
+                return False
+    return True
