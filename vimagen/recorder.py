@@ -7,6 +7,7 @@ A shard is written to a temporary name and renamed when closed: on disk it is co
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import asdict, dataclass
@@ -172,11 +173,34 @@ class ShardWriter(ParquetShardWriter):
         self.write_row(episode_row(episode, self.config))
 
 
-def write_json_atomic(path: str | os.PathLike, data) -> None:
+def write_text_atomic(path: str | os.PathLike, text: str) -> bool:
+    """Write `text` to `path` (temporary name, then rename) unless the file already holds exactly that: nothing is
+    written when nothing changed (a finished dataset on read-only storage stays readable). Returns whether it
+    wrote."""
     path = Path(path)
+    try:
+        if path.read_text() == text:
+            return False
+    except (OSError, UnicodeDecodeError):
+        pass
     tmp = temp_name(path)
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return True
+
+
+def write_json_atomic(path: str | os.PathLike, data) -> bool:
+    return write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """The hex SHA-256 of a file's bytes: what manifests record so a resume can tell a kept shard is intact."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ import contextlib
 import dataclasses
 import fcntl
 import os
+import re
 import shlex
 import time
 from dataclasses import dataclass, field
@@ -34,14 +35,21 @@ from vimagen.generation.manifest import (
     differences,
     load_manifest,
 )
-from vimagen.recorder import SHARD_PATTERN, GenerationConfig, ShardWriter, write_json_atomic
+from vimagen.recorder import (
+    SHARD_PATTERN,
+    GenerationConfig,
+    ShardWriter,
+    file_sha256,
+    write_json_atomic,
+    write_text_atomic,
+)
 from vimagen.sim.episode import run_episode
 from vimagen.sim.world import World
 
 UNIT_SIZE = 50
 SEED_STRIDE = 10_000  # seeds reserved per unit: far more than UNIT_SIZE plus any plausible failures
 MAX_UNIT_SIZE = 1_000  # leaves SEED_STRIDE - MAX_UNIT_SIZE seeds for oracle failures
-TEMP_GLOB = ".*.tmp-*"  # what ShardWriter and write_json_atomic leave behind when killed
+TEMP_GLOB = ".*.tmp-*"  # what ShardWriter and write_json_atomic leave behind when killed (see TEMP_NAME)
 
 
 class GenerationError(RuntimeError):
@@ -228,65 +236,114 @@ def locked(out_dir: Path):
         os.close(fd)
 
 
-def generated_files(out_dir: Path) -> list[Path]:
-    """The files a generation writes into its output (shards, temporaries, manifest, meta, card)."""
-    names = {MANIFEST, META, CARD}
-    return sorted(p for p in out_dir.iterdir() if p.is_file() and (
-        p.name in names or p.suffix == ".parquet" or p.match(TEMP_GLOB)))
+SHARD_NAME = re.compile(r"[a-z0-9_]+-(?:train|L[1-4])-\d{5}\.parquet")  # SHARD_PATTERN's names
+TEMP_NAME = re.compile(r"\.(?P<name>.+)\.tmp-\d+")  # recorder.temp_name's names
+
+
+def is_temporary(name: str) -> bool:
+    return TEMP_NAME.fullmatch(name) is not None
+
+
+def foreign_entries(out_dir: Path, manifest: Manifest | None) -> list[Path]:
+    """What in `out_dir` no generation wrote: anything but manifest.json, meta.json, the card, the shards the
+    manifest lists or plans (any shard-named file when there is no readable manifest) and their temporaries."""
+    shards: set[str] | None = None
+    if manifest is not None:
+        shards = set(manifest.units)
+        try:
+            shards |= {u.shard_name for u in Job.from_fingerprint(manifest.job).units()}
+        except (KeyError, TypeError, ValueError):
+            shards = None
+
+    def ours(name: str) -> bool:
+        if name in (MANIFEST, META, CARD):
+            return True
+        return name in shards if shards is not None else SHARD_NAME.fullmatch(name) is not None
+
+    out = []
+    for path in sorted(out_dir.iterdir()):
+        temp = TEMP_NAME.fullmatch(path.name)
+        if path.is_symlink() or not path.is_file() or not ours(temp["name"] if temp else path.name):
+            out.append(path)
+    return out
+
+
+def _refuse_foreign(out_dir: Path, foreign: list[Path]) -> None:
+    if foreign:
+        what = "directory" if foreign[0].is_dir() else "file"
+        raise ValueError(f"output {out_dir} holds {foreign[0].name}, a {what} vimagen did not write"
+                         f"{f' (and {len(foreign) - 1} more)' if len(foreign) > 1 else ''}; move it out of the "
+                         f"dataset or choose another --out")
 
 
 def open_output(out_dir: Path, job: Job, overwrite: bool = False) -> Manifest:
     """The manifest to continue: new for an absent or empty directory, the existing one for an output made with
-    the same options (after removing what an interruption left: temporaries, shards it does not list).
+    the same options (after removing what an interruption left: temporaries, shards it does not list or that no
+    longer match their recorded size and SHA-256).
 
-    Raises ValueError (one line) for an output made with other options, unless `overwrite`, which removes it."""
+    Nothing that vimagen did not write is ever removed: a directory holding anything else is refused (ValueError
+    naming the first such file), as is an output made with other options unless `overwrite`, which removes it."""
     fresh = Manifest(job.fingerprint(), job.command(), len(job.units()))
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"--out {out_dir} is a file; give a directory")
-    entries = list(out_dir.iterdir()) if out_dir.is_dir() else []
+    entries = sorted(out_dir.iterdir()) if out_dir.is_dir() else []
     if not entries:
         return fresh
-    ours = generated_files(out_dir)
-    if not ours:
-        raise ValueError(f"output {out_dir} already exists and is not a vimagen dataset; choose another --out")
-    if (out_dir / MANIFEST).exists():
-        try:
-            old = load_manifest(out_dir)
-        except ValueError:
-            if not overwrite:
-                raise
-            old = None
-        if old is not None and old.job == job.fingerprint():
-            return _tidy(out_dir, old)
-        why = "; ".join(differences(old.job, job.fingerprint())) if old else "unreadable manifest"
-    else:
-        why = "no manifest: made by an older vimagen"
+    if not (out_dir / MANIFEST).exists():
+        if foreign_entries(out_dir, None) or not all(is_temporary(p.name) for p in entries):
+            raise ValueError(f"output {out_dir} already exists and is not a vimagen dataset (no {MANIFEST}; it "
+                             f"holds {entries[0].name}); choose another --out")
+        for path in entries:  # only what a run killed before its first manifest write left
+            path.unlink()
+        return fresh
+    try:
+        old = load_manifest(out_dir)
+    except ValueError:
+        if not overwrite:
+            raise
+        old = None
+    if old is not None and old.job == job.fingerprint():
+        _refuse_foreign(out_dir, foreign_entries(out_dir, old))
+        return _tidy(out_dir, old)
+    why = "; ".join(differences(old.job, job.fingerprint())) if old else "unreadable manifest"
     if not overwrite:
         raise ValueError(f"output {out_dir} already exists and was made with other options ({why}); resume it "
                          f"with its own command, choose another --out, or pass --overwrite to replace it")
-    for path in ours:
+    _refuse_foreign(out_dir, foreign_entries(out_dir, old))
+    for path in entries:
         path.unlink()
     return fresh
 
 
+def shard_intact(path: Path, rec: UnitRecord) -> bool:
+    """Whether the shard on disk is the one the manifest recorded (size, then SHA-256 where recorded)."""
+    try:
+        if path.stat().st_size != rec.bytes:
+            return False
+    except FileNotFoundError:
+        return False
+    return not rec.sha256 or file_sha256(path) == rec.sha256
+
+
 def _tidy(out_dir: Path, manifest: Manifest) -> Manifest:
-    for path in out_dir.glob(TEMP_GLOB):
-        path.unlink()
+    for path in out_dir.iterdir():
+        if is_temporary(path.name):
+            path.unlink()
     for name, rec in list(manifest.units.items()):
-        shard = out_dir / name
-        if not shard.exists() or shard.stat().st_size != rec.bytes:
+        if not shard_intact(out_dir / name, rec):
             del manifest.units[name]  # lost or altered since: generate it again
     for shard in out_dir.glob("*.parquet"):
         if shard.name not in manifest.units:
-            shard.unlink()  # renamed into place just before a kill, never recorded
+            shard.unlink()  # renamed into place just before a kill and never recorded, or altered since
     return manifest
 
 
 def unit_record(result: UnitResult, out_dir: Path) -> UnitRecord:
     u = result.unit
+    path = out_dir / u.shard_name
     return UnitRecord(u.shard_name, u.task, u.partition, u.unit, u.first_seed, result.episodes, result.actions,
                       result.seeds_tried, [Failure(s, why) for s, why in result.failures],
-                      round(result.seconds, 3), (out_dir / u.shard_name).stat().st_size)
+                      round(result.seconds, 3), path.stat().st_size, file_sha256(path))
 
 
 def run_job(out_dir: Path, job: Job, backend: Backend, overwrite: bool = False,
@@ -301,13 +358,13 @@ def run_job(out_dir: Path, job: Job, backend: Backend, overwrite: bool = False,
     out_dir.mkdir(parents=True, exist_ok=True)
     with locked(out_dir):
         manifest = open_output(out_dir, job, overwrite)
-        manifest.save(out_dir)
+        manifest.save(out_dir)  # writes nothing when a finished output is resumed as it is
         if on_start is not None:
             on_start(manifest)
         pending = dispatch_order([u for u in job.units() if u.shard_name not in manifest.units])
         t0, before = time.perf_counter(), manifest.wall_seconds
-        try:
-            if pending:
+        if pending:
+            try:
                 with contextlib.closing(backend.run(pending, out_dir, job.config)) as events:
                     for event in events:
                         if isinstance(event, UnitResult):
@@ -316,20 +373,20 @@ def run_job(out_dir: Path, job: Job, backend: Backend, overwrite: bool = False,
                             manifest.save(out_dir)
                         if on_event is not None:
                             on_event(event)
-        finally:
-            manifest.wall_seconds = round(before + time.perf_counter() - t0, 3)
-            manifest.save(out_dir)
+            finally:
+                manifest.wall_seconds = round(before + time.perf_counter() - t0, 3)
+                manifest.save(out_dir)
         if manifest.complete:
             finish(out_dir, manifest)
     return manifest
 
 
 def finish(out_dir: Path, manifest: Manifest) -> None:
-    """Write meta.json and the dataset card of a complete output."""
-    from vimagen.generation.card import write_card
+    """Write meta.json and the dataset card of a complete output (each only if it would change)."""
+    from vimagen.generation.card import card_text
 
     write_json_atomic(out_dir / META, summary(manifest))
-    write_card(out_dir, manifest)
+    write_text_atomic(out_dir / CARD, card_text(out_dir, manifest))
 
 
 def summary(manifest: Manifest) -> dict:
@@ -343,7 +400,7 @@ def summary(manifest: Manifest) -> dict:
         t["failures"] += [{"seed": f.seed, "reason": f.reason} for f in rec.failures]
     return {
         "kind": "episodes",
-        "generator_version": GENERATOR_VERSION,
+        "generator_version": manifest.job.get("generator_version", GENERATOR_VERSION),
         "config": row_config(manifest.job),
         "job": manifest.job,
         "command": manifest.command,

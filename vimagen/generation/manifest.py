@@ -3,7 +3,8 @@
 The manifest is rewritten atomically (temporary name, then rename) each time a unit's shard has been renamed into
 place, so after any interruption it lists only shards that are complete. It is what makes a run resumable: the
 same command finds it, checks the options agree and runs the units that are missing. A shard on disk that the
-manifest does not list (the run was killed between the rename and the manifest write) is generated again.
+manifest does not list (the run was killed between the rename and the manifest write), or whose size or SHA-256
+no longer match what the manifest recorded, is generated again.
 """
 from __future__ import annotations
 
@@ -42,6 +43,7 @@ class UnitRecord:
     failures: list[Failure]
     seconds: float
     bytes: int
+    sha256: str = ""  # of the shard file; what a resume checks before it keeps the shard ("" in older manifests)
 
     @classmethod
     def from_dict(cls, d: dict) -> "UnitRecord":
@@ -84,8 +86,19 @@ class Manifest:
         return cls(d["job"], d["command"], d["units_planned"],
                    {name: UnitRecord.from_dict(u) for name, u in d["units"].items()}, d["wall_seconds"])
 
-    def save(self, out_dir: Path) -> None:
-        write_json_atomic(out_dir / MANIFEST, self.to_dict())
+    def save(self, out_dir: Path) -> bool:
+        """Write manifest.json unless it already says the same; returns whether it wrote."""
+        return write_json_atomic(out_dir / MANIFEST, self.to_dict())
+
+    def missing(self) -> list[str]:
+        """The planned shards not done yet, in plan order (empty when complete or when the job is unusable)."""
+        from vimagen.generation.generate import Job
+
+        try:
+            planned = [u.shard_name for u in Job.from_fingerprint(self.job).units()]
+        except (KeyError, TypeError, ValueError):
+            return []
+        return [name for name in planned if name not in self.units]
 
 
 def load_manifest(out_dir: Path) -> Manifest:
