@@ -236,6 +236,21 @@ def locked(out_dir: Path):
         os.close(fd)
 
 
+def is_busy(path: Path) -> bool:
+    """Whether a vimagen run holds the lock of directory `path` now (it is being written)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)  # closing releases the shared lock, if taken
+
+
 SHARD_NAME = re.compile(r"[a-z0-9_]+-(?:train|L[1-4])-\d{5}\.parquet")  # SHARD_PATTERN's names
 TEMP_NAME = re.compile(r"\.(?P<name>.+)\.tmp-\d+")  # recorder.temp_name's names
 
@@ -246,7 +261,8 @@ def is_temporary(name: str) -> bool:
 
 def foreign_entries(out_dir: Path, manifest: Manifest | None) -> list[Path]:
     """What in `out_dir` no generation wrote: anything but manifest.json, meta.json, the card, the shards the
-    manifest lists or plans (any shard-named file when there is no readable manifest) and their temporaries."""
+    manifest lists or plans (any shard-named file when there is no readable manifest) and the temporaries of
+    these or of any shard-named file."""
     shards: set[str] | None = None
     if manifest is not None:
         shards = set(manifest.units)
@@ -263,7 +279,8 @@ def foreign_entries(out_dir: Path, manifest: Manifest | None) -> list[Path]:
     out = []
     for path in sorted(out_dir.iterdir()):
         temp = TEMP_NAME.fullmatch(path.name)
-        if path.is_symlink() or not path.is_file() or not ours(temp["name"] if temp else path.name):
+        name = temp["name"] if temp else path.name
+        if path.is_symlink() or not path.is_file() or not (ours(name) or temp and SHARD_NAME.fullmatch(name)):
             out.append(path)
     return out
 

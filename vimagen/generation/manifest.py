@@ -112,19 +112,24 @@ def load_manifest(out_dir: Path) -> Manifest:
         raise ValueError(f"{path} is unreadable ({err}); pass --overwrite to generate the dataset anew") from None
 
 
-def differences(a: dict, b: dict) -> list[str]:
-    """The options on which two job fingerprints differ, as 'name: a -> b'."""
+def differing(a: dict, b: dict, prefix: str = "") -> list[tuple[str, object, object]]:
+    """(dotted key, value in a, value in b) for every leaf on which two nested dicts differ (None: absent)."""
     out = []
-    for key in sorted(set(a) | set(b)):
+    for key in sorted(set(a) | set(b), key=str):
         va, vb = a.get(key), b.get(key)
         if isinstance(va, dict) and isinstance(vb, dict):
-            out += [f"{key}.{d}" for d in differences(va, vb)]
+            out += differing(va, vb, f"{prefix}{key}.")
         elif va != vb:
-            out.append(f"{key}: {_short(va)} -> {_short(vb)}")
+            out.append((f"{prefix}{key}", va, vb))
     return out
 
 
-def _short(value) -> str:
+def differences(a: dict, b: dict) -> list[str]:
+    """The options on which two job fingerprints differ, as 'name: a -> b'."""
+    return [f"{key}: {short(va)} -> {short(vb)}" for key, va, vb in differing(a, b)]
+
+
+def short(value) -> str:
     if isinstance(value, list):
         value = ",".join(map(str, value))
     text = str(value)

@@ -1,5 +1,6 @@
-"""Check a generated dataset: every shard against the schema, every episode's images and shape, the manifest
-against the shards. Each problem is one line naming where it is; no problems means the dataset is sound.
+"""Check a generated dataset: every shard against the schema, every episode's images and shape, and meta.json,
+the manifest and the shards against each other (counts, seeds, failures, sizes and hashes). Each problem is one
+line naming where it is; no problems means the dataset is sound.
 
 A directory whose meta.json says `"kind": "conversations"` is a converted dataset: its checks are the converters'
 (`converters.validate.validate_converted`).
@@ -7,14 +8,24 @@ A directory whose meta.json says `"kind": "conversations"` is a converted datase
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pyarrow.parquet as pq
 from datasets import Features
 
-from vimagen.generation.generate import SEED_STRIDE, TEMP_GLOB, Job, WorkUnit, row_config
-from vimagen.generation.manifest import META, Manifest, load_manifest
-from vimagen.recorder import EPISODE_FEATURES, SCHEMA, VIEWS, decode_png
+from vimagen.generation.generate import (
+    SEED_STRIDE,
+    Job,
+    WorkUnit,
+    foreign_entries,
+    is_busy,
+    is_temporary,
+    row_config,
+    summary,
+)
+from vimagen.generation.manifest import CARD, META, Manifest, UnitRecord, differing, load_manifest, short
+from vimagen.recorder import EPISODE_FEATURES, SCHEMA, VIEWS, decode_png, file_sha256
 from vimagen.records import episode_id
 from vimagen.sim.cameras import HEIGHT, WIDTH
 from vimagen.sim.world import X_BOUNDS, Y_BOUNDS
@@ -28,14 +39,19 @@ def validate(path: str | Path) -> list[str]:
     path = Path(path)
     if not path.is_dir():
         return [f"{path} is not a directory"]
+    problems: list[str] = []
     meta = _meta(path)
     if isinstance(meta, str):
-        return [meta]
-    if meta.get("kind") == "conversations":
+        problems.append(meta)
+        meta = None
+    kind = meta.get("kind") if meta is not None else None
+    if kind == "conversations":
         from converters.validate import validate_converted  # written with the converters; imported only here
 
         return list(validate_converted(path))
-    problems: list[str] = []
+    if meta is not None and kind != "episodes":
+        problems.append(f"{META}: kind {kind!r} is neither 'episodes' (a generated dataset) nor 'conversations' "
+                        f"(a conversion); it was edited: restore it")
     try:
         manifest = load_manifest(path)
     except ValueError as err:
@@ -44,29 +60,40 @@ def validate(path: str | Path) -> list[str]:
     shards = sorted(path.glob("*.parquet"))
     if not shards and (manifest is None or manifest.units):
         problems.append(f"{path} holds no .parquet shards")
-    problems += [f"{p.name}: temporary file left by an interrupted run; run the same command again to finish"
-                 for p in sorted(path.glob(TEMP_GLOB))]
+    busy = is_busy(path)
+    if busy:
+        problems.append(f"{path} is being written by a running vimagen generate; validate it when that run ends")
+    foreign = set(foreign_entries(path, manifest))
+    problems += [f"{p.name}: not written by vimagen; move it out of the dataset (a resume refuses a directory "
+                 f"holding it)" for p in sorted(foreign) if p.suffix != ".parquet"]
+    if not busy:
+        problems += [f"{p.name}: temporary file left by an interrupted run; run the same command again to finish"
+                     for p in sorted(path.iterdir()) if is_temporary(p.name) and p not in foreign]
     planned = _planned(manifest, problems)
     config = None if manifest is None or not planned else row_config(manifest.job)
     seen: dict[str, str] = {}
-    rows: dict[str, int] = {}
+    found: dict[str, ShardCheck] = {}
     for shard in shards:
-        found = check_shard(shard, planned.get(shard.name), config, seen)
-        rows[shard.name] = found[0]
-        problems += found[1]
+        found[shard.name] = check_shard(shard, planned.get(shard.name), config, seen)
+        problems += found[shard.name].problems
     if manifest is not None:
-        problems += _check_manifest(path, manifest, planned, rows, meta)
+        problems += _check_manifest(path, manifest, planned, found)
+        if manifest.complete and not busy:
+            problems += _check_meta(path, manifest, meta)
     return problems
 
 
-def _meta(path: Path) -> dict | str:
+def _meta(path: Path) -> dict | str | None:
     file = path / META
     if not file.exists():
-        return {}
+        return None
     try:
-        return json.loads(file.read_text())
-    except json.JSONDecodeError as err:
-        return f"{META}: not JSON ({err})"
+        meta = json.loads(file.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        return f"{META}: not JSON ({err}); run the generate command again to rewrite it"
+    if not isinstance(meta, dict):
+        return f"{META}: not a JSON object; run the generate command again to rewrite it"
+    return meta
 
 
 def _planned(manifest: Manifest | None, problems: list[str]) -> dict[str, WorkUnit]:
@@ -79,65 +106,119 @@ def _planned(manifest: Manifest | None, problems: list[str]) -> dict[str, WorkUn
         return {}
 
 
-def _check_manifest(path: Path, manifest: Manifest, planned: dict[str, WorkUnit], rows: dict[str, int],
-                    meta: dict) -> list[str]:
+def _check_manifest(path: Path, manifest: Manifest, planned: dict[str, WorkUnit],
+                    found: dict[str, ShardCheck]) -> list[str]:
     out = []
     if planned and manifest.units_planned != len(planned):
         out.append(f"manifest.json: plans {manifest.units_planned} units but its options give {len(planned)}")
+    if planned and manifest.command != Job.from_fingerprint(manifest.job).command():
+        out.append(f"manifest.json: command {manifest.command!r} is not the one its options give")
     for name, rec in sorted(manifest.units.items()):
-        if planned and name not in planned:
+        unit = planned.get(name)
+        if planned and unit is None:
             out.append(f"manifest.json: lists {name}, which its options do not plan")
-        if name not in rows:
+        if unit is not None:
+            want = (name, unit.task, unit.partition, unit.unit, unit.first_seed)
+            for key, got, wanted in zip(("shard", "task", "partition", "unit", "first_seed"),
+                                        (rec.shard, rec.task, rec.partition, rec.unit, rec.first_seed), want):
+                if got != wanted:
+                    out.append(f"{name}: manifest.json records {key} {got!r}, its options give {wanted!r}")
+            if rec.episodes != unit.count:
+                out.append(f"{name}: manifest.json records {rec.episodes} episodes, the plan wants {unit.count}")
+        if name not in found:
             out.append(f"{name}: listed in manifest.json but missing")
             continue
-        if rows[name] != rec.episodes:
-            out.append(f"{name}: holds {rows[name]} episodes, manifest.json says {rec.episodes}")
-        if planned.get(name) and rec.episodes != planned[name].count:
-            out.append(f"{name}: manifest.json records {rec.episodes} episodes, the plan wants "
-                       f"{planned[name].count}")
-        if (path / name).stat().st_size != rec.bytes:
-            out.append(f"{name}: {(path / name).stat().st_size} bytes, manifest.json says {rec.bytes}")
-    out += [f"{name}: not listed in manifest.json" for name in sorted(set(rows) - set(manifest.units))]
+        shard = found[name]
+        if shard.rows != rec.episodes:
+            out.append(f"{name}: holds {shard.rows} episodes, manifest.json says {rec.episodes}")
+        if shard.actions != rec.actions:
+            out.append(f"{name}: holds {shard.actions} actions, manifest.json says {rec.actions}")
+        out += _check_seeds(name, rec, shard.seeds)
+        size = (path / name).stat().st_size
+        if size != rec.bytes:
+            out.append(f"{name}: {size} bytes, manifest.json says {rec.bytes}")
+        elif rec.sha256 and file_sha256(path / name) != rec.sha256:
+            out.append(f"{name}: its SHA-256 is not the one manifest.json recorded (the file changed since it "
+                       f"was written); a resume regenerates it")
+    out += [f"{name}: not listed in manifest.json" for name in sorted(set(found) - set(manifest.units))]
     if not manifest.complete:
         out.append(f"incomplete: {len(manifest.units)} of {manifest.units_planned} units done; run "
                    f"`{manifest.command}` again to finish it")
-    elif meta and meta.get("episodes") != manifest.episodes:
-        out.append(f"{META}: says {meta.get('episodes')} episodes, manifest.json {manifest.episodes}")
     return out
 
 
-def check_shard(shard: Path, unit: WorkUnit | None, config: dict | None,
-                seen: dict[str, str]) -> tuple[int, list[str]]:
-    """(rows, problems) of one shard. `unit` is the planned unit it must hold; `seen` maps episode ids met so
-    far to their shard (duplicates are problems)."""
-    problems: list[str] = []
+def _check_seeds(name: str, rec: UnitRecord, seeds: list[int]) -> list[str]:
+    """A unit tries seeds first_seed, first_seed + 1, ... and stops at its last success: every seed of that
+    block is either one recorded episode or one listed failure."""
+    failed = [f.seed for f in rec.failures]
+    block = range(rec.first_seed, rec.first_seed + rec.seeds_tried)
+    if rec.seeds_tried != len(seeds) + len(failed):
+        return [f"{name}: manifest.json says {rec.seeds_tried} seeds tried, but the shard's {len(seeds)} "
+                f"episodes and its {len(failed)} listed failures make {len(seeds) + len(failed)}"]
+    if sorted(seeds + failed) != list(block) or (seeds and max(seeds) != block[-1]):
+        return [f"{name}: its episodes' seeds and manifest.json's failures do not cover the seeds "
+                f"{rec.first_seed}..{rec.first_seed + rec.seeds_tried - 1} once each, ending in a success"]
+    return []
+
+
+def _check_meta(path: Path, manifest: Manifest, meta: dict | None) -> list[str]:
+    """meta.json and the card of a complete dataset: meta.json is exactly what the manifest gives."""
+    again = f"run `{manifest.command}` again to rewrite it"
+    out = [] if (path / CARD).exists() else [f"{CARD}: the dataset card is missing; {again}"]
+    if meta is None:
+        return out + [f"{META} is missing; {again}"]
+    for key, want, got in differing(summary(manifest), meta):
+        if key != "kind":  # reported above
+            out.append(f"{META}: {key} is {short(got)}, manifest.json gives {short(want)}; {again}")
+    return out
+
+
+@dataclass
+class ShardCheck:
+    """What validate read from one shard: its rows, their seeds and action count, and its problems."""
+
+    rows: int = 0
+    seeds: list[int] = field(default_factory=list)
+    actions: int = 0
+    problems: list[str] = field(default_factory=list)
+
+
+def check_shard(shard: Path, unit: WorkUnit | None, config: dict | None, seen: dict[str, str]) -> ShardCheck:
+    """Read and check one shard. `unit` is the planned unit it must hold; `seen` maps episode ids met so far to
+    their shard (duplicates are problems)."""
+    found = ShardCheck()
+    problems = found.problems
     try:
         pf = pq.ParquetFile(shard)
     except Exception as err:  # pyarrow raises several types for damaged files
-        return 0, [f"{shard.name}: unreadable ({type(err).__name__}: {err})"]
+        problems.append(f"{shard.name}: unreadable ({type(err).__name__}: {err})")
+        return found
     schema = pf.schema_arrow
     if not schema.remove_metadata().equals(SCHEMA.remove_metadata()):
-        return pf.metadata.num_rows, [f"{shard.name}: schema differs from vimagen's episode schema"]
+        found.rows = pf.metadata.num_rows
+        problems.append(f"{shard.name}: schema differs from vimagen's episode schema")
+        return found
     try:
         if Features.from_arrow_schema(schema) != EPISODE_FEATURES:
             problems.append(f"{shard.name}: its `datasets` Features differ from EPISODE_FEATURES")
     except Exception as err:
         problems.append(f"{shard.name}: no readable `datasets` Features in its metadata ({err})")
-    n = 0
     try:
         for batch in pf.iter_batches(batch_size=8):
             for row in batch.to_pylist():
-                n += 1
+                found.rows += 1
+                found.seeds.append(row["seed"])
+                found.actions += len(row["actions"])
                 problems += [f"{shard.name}: {row.get('episode_id')}: {p}" for p in check_row(row, unit, config)]
                 eid = row["episode_id"]
                 if eid in seen:
                     problems.append(f"{shard.name}: {eid}: also in {seen[eid]}")
                 seen[eid] = shard.name
     except Exception as err:
-        problems.append(f"{shard.name}: unreadable after {n} rows ({type(err).__name__}: {err})")
+        problems.append(f"{shard.name}: unreadable after {found.rows} rows ({type(err).__name__}: {err})")
     if len(problems) > MAX_PER_SHARD:
-        problems = problems[:MAX_PER_SHARD] + [f"{shard.name}: ... and {len(problems) - MAX_PER_SHARD} more"]
-    return n, problems
+        found.problems = problems[:MAX_PER_SHARD] + [f"{shard.name}: ... and {len(problems) - MAX_PER_SHARD} more"]
+    return found
 
 
 def check_row(row: dict, unit: WorkUnit | None, config: dict | None) -> list[str]:
