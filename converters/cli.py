@@ -33,6 +33,18 @@ def _exports(spec: str | None) -> list[str]:
     return names
 
 
+def _complete_source(dataset: Path, allow_partial: bool) -> None:
+    """Refuse (ConvertError) a generated dataset that is incomplete or still being written, unless allowed."""
+    from vimagen.dataset import open_source
+
+    from .episodes import DatasetError
+
+    try:
+        open_source(dataset, allow_partial)
+    except (FileNotFoundError, ValueError) as err:
+        raise DatasetError(str(err)) from None
+
+
 def convert(
     dataset: Path = typer.Argument(
         ..., help="A dataset directory made by `vimagen generate` (or one shard)."
@@ -62,6 +74,12 @@ def convert(
     export: str = typer.Option(
         None, "--export", help="Also write OUT/llara and/or OUT/internvl (comma list: llara, internvl)."
     ),
+    allow_partial: bool = typer.Option(
+        False,
+        "--allow-partial",
+        help="Convert a dataset that is incomplete or still being generated (its finished shards; "
+        "recorded in meta.json).",
+    ),
 ) -> None:
     """Convert recorded episodes to a conversation dataset (Parquet shards with Features + meta.json)."""
     from vimagen.cli import console
@@ -74,7 +92,7 @@ def convert(
     try:
         targets = _exports(export)
         options = ConvertOptions(format, answer, image_order, max_history, mix, seed)
-        meta = convert_dataset(dataset, out, options, workers=max(1, workers))
+        meta = convert_dataset(dataset, out, options, workers=max(1, workers), allow_partial=allow_partial)
     except ConvertError as err:
         _fail(str(err))
     meta["command"] = " ".join(shlex.quote(a) for a in ["vimagen", *sys.argv[1:]])
@@ -102,6 +120,9 @@ def export(
     ),
     format: str = typer.Option(..., "--format", help="vima (VIMA's released layout), llara or internvl."),
     out: Path = typer.Option(..., "--out", help="Output directory (must not exist yet)."),
+    allow_partial: bool = typer.Option(
+        False, "--allow-partial", help="vima: export a dataset that is incomplete or still being generated."
+    ),
 ) -> None:
     """Write a dataset in another layout: VIMA's episode folders, LLaRA's JSON, InternVL's meta + JSONL."""
     from vimagen.cli import console
@@ -113,6 +134,7 @@ def export(
     t0 = time.perf_counter()
     try:
         if format == "vima":
+            _complete_source(dataset, allow_partial)
             n, what = export_vima(dataset, out), "episodes"
         elif format in EXPORTS:
             n, what = export_conversion(dataset, out, format), "samples"

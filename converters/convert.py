@@ -3,13 +3,17 @@
 Each input shard becomes one output shard of the same name, converted by one worker (shards are independent,
 so the work spreads over processes and the result does not depend on their number). A shard is written to a
 temporary name and renamed, so a run that stops leaves complete shards only; running the same command again
-converts the shards still missing. meta.json says "complete": false until every shard is there.
+converts the shards still missing. meta.json says "complete": false until every shard is there, and records
+each output shard's size and SHA-256 with the SHA-256 of the source shard it came from ("outputs"), so a resume
+keeps only what is intact and current. The source must be a complete generation unless --allow-partial.
 """
 
 from __future__ import annotations
 
 import json
 import multiprocessing
+import os
+import shutil
 import time
 import zlib
 from collections import Counter
@@ -22,10 +26,13 @@ import pyarrow.parquet as pq
 
 from detectors import ExactDetector
 from vimagen import GENERATOR_VERSION
-from vimagen.recorder import temp_name
+from vimagen.dataset import Source, open_source
+from vimagen.generation.generate import TEMP_NAME, locked, row_config
+from vimagen.generation.manifest import differences
+from vimagen.recorder import file_sha256, write_json_atomic
 
 from .auxiliary import AUX_SETS, aux_samples
-from .episodes import ConvertError, open_shard, read_episodes, shard_paths
+from .episodes import ConvertError, DatasetError, open_shard, read_episodes, shard_paths
 from .samples import ANSWER_MODES, IMAGE_ORDERS, MAIN_FORMATS, main_samples
 from .writer import SampleShardWriter
 
@@ -33,6 +40,7 @@ FORMATS = MAIN_FORMATS + tuple(AUX_SETS)
 KIND = "conversations"
 DEFAULT_MAX_HISTORY = 4
 MIX_MAIN = "d-inbc"  # the main set that --mix adds, as in LLaRA's D-inBC + Aux runs
+EXPORT_DIRS = ("llara", "internvl")  # what `convert --export` writes into the conversion
 
 
 @dataclass(frozen=True)
@@ -150,49 +158,89 @@ def _convert_unit(args) -> tuple[str, dict[str, int]]:
     return shard.name, convert_shard(shard, out, options)
 
 
+def _worker_init(parent: int) -> None:
+    """Pool workers die with the parent, so a killed convert leaves no worker writing into its output."""
+    from vimagen.generation.workers import _die_with_parent
+
+    _die_with_parent(parent)
+
+
 def read_meta(path: Path) -> dict | None:
     try:
-        return json.loads(path.read_text())
+        meta = json.loads(path.read_text())
     except FileNotFoundError:
         return None
-    except ValueError:
+    except (ValueError, UnicodeDecodeError):
         raise ConvertError(f"{path} is not valid JSON; remove the directory and convert again") from None
+    if not isinstance(meta, dict):
+        raise ConvertError(f"{path} is not a JSON object; remove the directory and convert again")
+    return meta
 
 
 def write_meta(path: Path, meta: dict) -> None:
-    tmp = temp_name(path)
-    tmp.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
-    tmp.replace(path)
+    """meta.json, atomically, and only if it changes (a finished conversion is left untouched)."""
+    write_json_atomic(path, meta)
 
 
-def source_info(dataset: Path, shards: list[Path]) -> dict:
-    meta = read_meta(dataset / "meta.json") if dataset.is_dir() else None
-    return {
-        "path": str(dataset.resolve()),
-        "shards": [s.name for s in shards],
-        "config": (meta or {}).get("config"),
-    }
+def source_info(source: Source) -> dict:
+    """What identifies the source in meta.json: its path and generation options (its content is in "inputs")."""
+    meta = read_meta(source.path / "meta.json") if source.path.is_dir() else None
+    config = row_config(source.manifest.job) if source.manifest is not None else (meta or {}).get("config")
+    return {"path": str(source.path.resolve()), "config": config}
+
+
+def is_ours(name: str) -> bool:
+    """Names a conversion writes into its directory (shards, meta, card, exports) or their temporaries."""
+    temp = TEMP_NAME.fullmatch(name)
+    base = temp["name"] if temp else name
+    return base.endswith(".parquet") or base in ("meta.json", "README.md", *EXPORT_DIRS)
+
+
+def remove_temporaries(out: Path) -> list[str]:
+    """Remove what a killed run left in conversion `out` (temporary shards, meta, export directories); only
+    called while holding the output's lock, so no live run owns them. Returns their names."""
+    removed = []
+    for path in sorted(out.iterdir()):
+        if TEMP_NAME.fullmatch(path.name) and is_ours(path.name):
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
+            removed.append(path.name)
+    return removed
 
 
 def prepare_output(out: Path, options: ConvertOptions, source: dict) -> dict:
-    """Check `out` (absent, empty, or a conversion with the same options and source); write its first meta."""
+    """Check `out` (absent, empty, or a conversion with the same options of the same source dataset) and return
+    its meta; refusals say what differs. Call with the output's lock held."""
     meta_path = out / "meta.json"
-    if out.exists() and not out.is_dir():
-        raise ConvertError(f"output {out} exists and is not a directory; choose another --out")
-    if out.is_dir() and any(out.iterdir()):
+    if any(out.iterdir()):
         meta = read_meta(meta_path)
         if meta is None or meta.get("kind") != KIND:
             raise ConvertError(
                 f"output {out} already exists and is not a conversion; choose another --out or remove it"
             )
-        if meta.get("options") != options.to_dict() or meta.get("source") != source:
+        why = differences(meta.get("options") or {}, options.to_dict())
+        if why:
             raise ConvertError(
-                f"output {out} holds a conversion with other options or another source "
-                f"({meta.get('options')}); choose another --out or remove it"
+                f"output {out} holds a conversion with other options ({'; '.join(why)}); choose another --out "
+                f"or remove it"
             )
+        old = meta.get("source") or {}
+        if old.get("path") != source["path"]:
+            raise ConvertError(
+                f"output {out} holds a conversion of another dataset ({old.get('path')}, not {source['path']}); "
+                f"choose another --out or remove it"
+            )
+        why = differences(old.get("config") or {}, source["config"] or {})
+        if why:
+            raise ConvertError(
+                f"output {out} holds a conversion of {source['path']} as it was generated with other options "
+                f"({'; '.join(why)}); choose another --out or remove it"
+            )
+        remove_temporaries(out)
         return meta
-    out.mkdir(parents=True, exist_ok=True)
-    meta = {
+    return {
         "kind": KIND,
         "format": options.format,
         "options": options.to_dict(),
@@ -200,8 +248,6 @@ def prepare_output(out: Path, options: ConvertOptions, source: dict) -> dict:
         "converter_version": GENERATOR_VERSION,
         "complete": False,
     }
-    write_meta(meta_path, meta)
-    return meta
 
 
 def count_samples(shards: list[Path]) -> dict:
@@ -220,41 +266,108 @@ def count_samples(shards: list[Path]) -> dict:
     }
 
 
+def output_intact(path: Path, record: dict | None, source_sha256: str) -> bool:
+    """Whether output shard `path` is the one recorded, converted from the source shard as it is now."""
+    if not record or record.get("source_sha256") != source_sha256:
+        return False
+    try:
+        if path.stat().st_size != record.get("bytes"):
+            return False
+    except FileNotFoundError:
+        return False
+    return file_sha256(path) == record.get("sha256")
+
+
 def convert_dataset(
     dataset: str | Path,
     out: str | Path,
     options: ConvertOptions,
     workers: int = 2,
     on_shard: Callable[[str, dict], None] | None = None,
+    allow_partial: bool = False,
 ) -> dict:
-    """Convert every shard of `dataset` not yet in `out`; returns the final meta (also in meta.json)."""
+    """Convert every shard of `dataset` not yet in `out`; returns the final meta (also in meta.json).
+
+    The source must be a complete, intact generation unless `allow_partial` (recorded in meta.json). Resuming
+    keeps an output shard only if its size and SHA-256 are those recorded and its source shard is unchanged;
+    others are converted again, and what a killed run left (temporaries) is removed."""
     dataset, out = Path(dataset), Path(out)
     options = options.resolved()
-    shards = shard_paths(dataset)
-    for shard in shards:
+    if workers < 1:
+        raise ConvertError(f"--workers must be at least 1 (got {workers})")
+    for shard in shard_paths(dataset):
         open_shard(shard)  # fail early, before any output, on a shard that is not an episode shard
-    meta = prepare_output(out, options, source_info(dataset, shards))
-    todo = [(s, out / s.name, options) for s in shards if not (out / s.name).exists()]
+    try:
+        source = open_source(dataset, allow_partial)
+    except (FileNotFoundError, ValueError) as err:
+        raise DatasetError(str(err)) from None
+    if out.exists() and not out.is_dir():
+        raise ConvertError(f"output {out} exists and is not a directory; choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    with locked(out):
+        meta = prepare_output(out, options, source_info(source))
+        return _convert_into(out, source, options, meta, workers, on_shard)
+
+
+def _convert_into(out: Path, source: Source, options: ConvertOptions, meta: dict, workers: int, on_shard) -> dict:
+    names = [s.name for s in source.shards]
+    outputs: dict[str, dict] = {n: r for n, r in (meta.get("outputs") or {}).items() if n in names}
+    todo = []
+    for shard in source.shards:
+        dest = out / shard.name
+        if output_intact(dest, outputs.get(shard.name), source.sha256[shard.name]):
+            continue
+        outputs.pop(shard.name, None)
+        if dest.exists():
+            dest.unlink()  # altered, or renamed into place just before a kill and never recorded
+        todo.append((shard, dest, options))
+    stale = [n for n in meta.get("shards") or [] if n not in names and (out / n).is_file()]
+    for name in stale:  # converted from a source shard that is gone (the source was regenerated)
+        (out / name).unlink()
+    state = {
+        "complete": not todo,
+        "allow_partial": source.path.is_dir() and not source.complete,  # the source lacked shards
+        "missing": list(source.missing),
+        "inputs": dict(source.sha256),
+        "outputs": outputs,
+        "shards": names,
+    }
+    state["source"] = {**meta["source"], "complete": source.complete}
+    changed = bool(todo or stale) or any(meta.get(k) != v for k, v in state.items())
+    meta.update(state)
+    if not changed:
+        return meta  # already complete with these very inputs: nothing is written
+    if todo:
+        meta["complete"] = False
+    write_meta(out / "meta.json", meta)
     t0 = time.perf_counter()
+
+    def done(results) -> None:
+        for name, counts in results:
+            path = out / name
+            outputs[name] = {
+                "bytes": path.stat().st_size,
+                "sha256": file_sha256(path),
+                "source_sha256": source.sha256[name],
+                "samples": sum(counts.values()),
+            }
+            write_meta(out / "meta.json", {**meta, "outputs": dict(sorted(outputs.items()))})
+            if on_shard is not None:
+                on_shard(name, counts)
+
     if workers <= 1 or len(todo) <= 1:
-        results = map(_convert_unit, todo)
-        _drain(results, on_shard)
+        done(map(_convert_unit, todo))
     else:
-        with multiprocessing.get_context("fork").Pool(min(workers, len(todo))) as pool:
-            _drain(pool.imap_unordered(_convert_unit, todo), on_shard)
-    meta.update(count_samples([out / s.name for s in shards]))
+        context = multiprocessing.get_context("fork")
+        with context.Pool(min(workers, len(todo)), _worker_init, (os.getpid(),)) as pool:
+            done(pool.imap_unordered(_convert_unit, todo))
+    meta.update(count_samples([out / n for n in names]))
     meta.update(
         {
             "complete": True,
-            "shards": [s.name for s in shards],
+            "outputs": dict(sorted(outputs.items())),
             "seconds": round(meta.get("seconds", 0.0) + time.perf_counter() - t0, 3),
         }
     )
     write_meta(out / "meta.json", meta)
     return meta
-
-
-def _drain(results, on_shard) -> None:
-    for name, counts in results:
-        if on_shard is not None:
-            on_shard(name, counts)

@@ -1,14 +1,17 @@
-"""Reading generated datasets: shards in order, episodes as plain rows, images decoded on demand."""
+"""Reading generated datasets: shards in order, episodes as plain rows, images decoded on demand, and a dataset
+as the input of a conversion or export (`open_source`: complete, or explicitly allowed to be partial)."""
 from __future__ import annotations
 
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from vimagen.recorder import decode_png
+from vimagen.generation.manifest import MANIFEST, Manifest, load_manifest
+from vimagen.recorder import decode_png, file_sha256
 
 
 def shard_paths(dataset: str | Path) -> list[Path]:
@@ -51,3 +54,73 @@ def load_episode(dataset: str | Path, index: int) -> dict:
 def image(cell: dict) -> np.ndarray:
     """Decode an image cell of a row (RGB HxWx3 or segmentation HxW, uint8)."""
     return decode_png(cell["bytes"])
+
+
+@dataclass
+class Source:
+    """A generated dataset read by `convert` or `export`: the shards to read, with the SHA-256 of each, and what
+    the dataset still lacks (`missing`, planned shards not generated yet; only with allow_partial)."""
+
+    path: Path
+    shards: list[Path]
+    sha256: dict[str, str]
+    manifest: Manifest | None = None
+    missing: list[str] = field(default_factory=list)
+    running: bool = False  # a generation was writing it when it was opened
+
+    @property
+    def complete(self) -> bool:
+        return self.manifest is not None and self.manifest.complete and not self.missing and not self.running
+
+
+def open_source(dataset: str | Path, allow_partial: bool = False) -> Source:
+    """The dataset at `dataset` as an input. A directory must be a complete, intact output of `vimagen generate`
+    (its manifest lists every planned shard and each shard has the recorded size and hash); with `allow_partial`
+    an incomplete or running one gives the shards finished so far. A single shard file is taken as it is.
+
+    Raises FileNotFoundError (no such dataset or no shards) or ValueError (one line naming what is missing)."""
+    from vimagen.generation.generate import is_busy
+
+    path = Path(dataset)
+    shards = shard_paths(path)
+    if path.is_file():
+        return Source(path, shards, {path.name: file_sha256(path)})
+    partial = ", or pass --allow-partial to use the shards it has"
+    try:
+        manifest = load_manifest(path)
+    except ValueError as err:
+        if not allow_partial:
+            why = f"has no {MANIFEST}" if not (path / MANIFEST).exists() else f"has an unreadable {MANIFEST} ({err})"
+            raise ValueError(f"dataset {path} {why}, so nothing says it is complete{partial}") from None
+        return Source(path, shards, {s.name: file_sha256(s) for s in shards})
+    source = Source(path, [], {}, manifest, manifest.missing(), is_busy(path))
+    if not allow_partial and (source.running or not manifest.complete):
+        done = f"{len(manifest.units)} of {manifest.units_planned} shards done"
+        if source.running:
+            raise ValueError(f"dataset {path} is still being generated ({done}); wait for `{manifest.command}` "
+                             f"to end{partial}")
+        first = f"{source.missing[0]}{f' and {len(source.missing) - 1} more' if len(source.missing) > 1 else ''}"
+        raise ValueError(f"dataset {path} is incomplete ({done}; missing {first}); finish it with "
+                         f"`{manifest.command}`{partial}")
+    for name, rec in sorted(manifest.units.items()):
+        shard = path / name
+        why = None
+        if not shard.is_file():
+            why = "is missing"
+        elif shard.stat().st_size != rec.bytes:
+            why = f"has {shard.stat().st_size} bytes, its manifest recorded {rec.bytes}"
+        else:
+            digest = file_sha256(shard)
+            if rec.sha256 and digest != rec.sha256:
+                why = "is not the file its manifest recorded (its SHA-256 differs)"
+        if why is None:
+            source.shards.append(shard)
+            source.sha256[name] = digest
+        elif allow_partial:
+            source.missing.append(name)
+        else:
+            raise ValueError(f"dataset {path}: shard {name} {why}; run `{manifest.command}` again to regenerate "
+                             f"it{partial}")
+    if not source.shards:
+        raise FileNotFoundError(f"dataset {path} has no finished shard yet; wait for `{manifest.command}`")
+    return source
