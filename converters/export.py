@@ -7,7 +7,8 @@
 - internvl: InternVL's fine-tuning data: a meta JSON ({name: {"root", "annotation", "data_augment",
   "repeat_time", "length"}}), one JSONL line per sample with "<image>" placeholders (LLaRA's "<imageK>" tokens
   are rewritten; their order must be the images' order), and the same image files under images/.
-The export is built in a temporary directory and renamed when complete.
+The export is built in a temporary directory and renamed when complete; what a killed export left is removed
+by the next export to the same place (and by `vimagen convert` for the exports inside a conversion).
 """
 
 from __future__ import annotations
@@ -54,9 +55,38 @@ def conversion_shards(conv: Path) -> tuple[dict, list[Path]]:
         raise ConvertError(
             f"{conv} is not a conversion (no meta.json with kind {KIND!r}); run `vimagen convert`"
         )
-    if not meta.get("complete"):
+    if not meta.get("complete") or not isinstance(meta.get("shards"), list) or "format" not in meta:
         raise ConvertError(f"conversion {conv} is incomplete; run the same `vimagen convert` command again")
-    return meta, [conv / name for name in meta["shards"]]
+    shards = [conv / name for name in meta["shards"]]
+    for shard in shards:
+        if not shard.is_file():
+            raise ConvertError(
+                f"conversion {conv} lacks its shard {shard.name}; run the same `vimagen convert` command again"
+            )
+    return meta, shards
+
+
+def remove_stale_temporaries(out: Path) -> None:
+    """Remove the temporary directories `.<out>.tmp-<pid>` that killed exports to `out` left (their process is
+    gone), so a failed export leaves nothing behind once it is run again."""
+    for path in out.parent.glob(f".{out.name}.tmp-*"):
+        pid = path.name.rsplit("-", 1)[1]
+        if not pid.isdigit() or _alive(int(pid)):
+            continue
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def iter_rows(shards: list[Path]) -> Iterator[dict]:
@@ -87,6 +117,8 @@ def export_conversion(conv: str | Path, out: str | Path, target: str) -> int:
     if out.exists():
         raise ConvertError(f"export target {out} already exists; choose another --out or remove it")
     out = out.resolve()
+    if out.parent.is_dir():
+        remove_stale_temporaries(out)
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     name = f"vimagen_{meta['format']}"
     images_dir = tmp if target == "llara" else tmp / "images"

@@ -1,8 +1,11 @@
-"""Checking a conversion: samples read back, coordinates lie in range, images decode, counts match meta."""
+"""Checking a conversion: samples read back, coordinates lie in range, images decode, meta.json matches the
+shards (list, sizes, hashes, counts), nothing a killed run left or a user added, exports complete."""
 
 from __future__ import annotations
 
+import json
 import re
+from collections import Counter
 from pathlib import Path
 
 import cv2
@@ -10,11 +13,15 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from vimagen.generation.generate import TEMP_NAME, is_busy
+from vimagen.recorder import file_sha256
+
 from .convert import KIND, read_meta
 from .episodes import ConvertError
 from .geometry import HEIGHT, WIDTH
 from .parse import AnswerError, parse_answer
 from .samples import MAIN_FORMATS
+from .writer import SCHEMA
 
 ACTION_SETS = set(MAIN_FORMATS) | {"act_pred"}
 BOX_SETS = {"obj_det", "obj_loc", "fut_pred"}
@@ -97,8 +104,10 @@ def check_sample(row: dict) -> list[str]:
 
 
 def validate_converted(path: str | Path) -> list[str]:
-    """Every problem found in the conversion directory `path` (empty list: sound). At most MAX_PROBLEMS sample
-    problems are listed, then a count of the rest."""
+    """Every problem found in the conversion directory `path` (empty list: sound): meta.json against the shards
+    (list, sizes, hashes, counts), every sample, what a killed run left, foreign shards, and the exports inside
+    the conversion (listings and the image files they name). At most MAX_PROBLEMS sample problems are listed,
+    then a count of the rest."""
     path = Path(path)
     try:
         meta = read_meta(path / "meta.json")
@@ -107,31 +116,140 @@ def validate_converted(path: str | Path) -> list[str]:
     if meta is None or meta.get("kind") != KIND:
         return [f"{path} has no meta.json with kind {KIND!r}"]
     problems: list[str] = []
+    again = "run the same `vimagen convert` again"
+    if is_busy(path):
+        problems.append(f"{path} is being written by a running vimagen convert; validate it when that run ends")
+    else:
+        problems += [
+            f"{p.name}: temporary {'directory' if p.is_dir() else 'file'} left by an interrupted run; {again} "
+            f"to remove it"
+            for p in sorted(path.iterdir())
+            if TEMP_NAME.fullmatch(p.name)
+        ]
     if not meta.get("complete"):
-        problems.append("meta.json says the conversion is incomplete; run the same `vimagen convert` again")
-    shards = [path / name for name in meta.get("shards", [])] or sorted(path.glob("*.parquet"))
-    total, extra, sets = 0, 0, {}
-    for shard in shards:
+        problems.append(f"meta.json says the conversion is incomplete; {again}")
+    names = meta.get("shards")
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        problems.append("meta.json lists no shards (its \"shards\" entry is missing or edited)")
+        names = sorted(p.name for p in path.glob("*.parquet"))
+    problems += [
+        f"{p.name}: not one of the conversion's shards (meta.json lists {len(names)}); remove it: `datasets` "
+        f"would load it as samples"
+        for p in sorted(path.glob("*.parquet"))
+        if p.name not in names
+    ]
+    outputs = meta.get("outputs") if isinstance(meta.get("outputs"), dict) else None
+    if "outputs" in meta and outputs is None:
+        problems.append("meta.json: its \"outputs\" record is not a mapping (edited)")
+    ids: list[str] = []
+    sets: Counter = Counter()
+    tasks: Counter = Counter()
+    episodes: set[str] = set()
+    extra = 0
+    for name in names:
+        shard = path / name
         if not shard.exists():
-            problems.append(f"shard {shard.name} named in meta.json is missing")
+            problems.append(f"shard {name} named in meta.json is missing; {again}")
             continue
+        if outputs is not None and meta.get("complete"):
+            problems += _check_record(shard, outputs.get(name))
         try:
             f = pq.ParquetFile(shard)
+            if not f.schema_arrow.remove_metadata().equals(SCHEMA.remove_metadata()):
+                problems.append(f"shard {name} is not a conversation shard (its columns differ)")
+                continue
+            n = 0
             for batch in f.iter_batches(batch_size=256):
                 for row in batch.to_pylist():
-                    total += 1
-                    sets[row["set"]] = sets.get(row["set"], 0) + 1
+                    n += 1
+                    ids.append(row["id"])
+                    sets[row["set"]] += 1
+                    tasks[row["task"]] += 1
+                    episodes.add(row["episode"])
                     for p in check_sample(row):
                         if len(problems) < MAX_PROBLEMS:
-                            problems.append(f"{shard.name}: {row['id']}: {p}")
+                            problems.append(f"{name}: {row['id']}: {p}")
                         else:
                             extra += 1
+            record = (outputs or {}).get(name)
+            if isinstance(record, dict) and record.get("samples") not in (None, n):
+                problems.append(f"shard {name} holds {n} samples, meta.json's outputs say {record['samples']}")
         except (pa.ArrowException, OSError) as err:
-            problems.append(f"shard {shard.name} does not read ({err})")
-    if meta.get("complete") and meta.get("samples") != total:
-        problems.append(f"meta.json counts {meta.get('samples')} samples, the shards hold {total}")
-    if meta.get("complete") and meta.get("sets") not in (None, dict(sorted(sets.items()))):
-        problems.append(f"meta.json set counts {meta.get('sets')} differ from the shards' {sets}")
+            problems.append(f"shard {name} does not read ({err}); {again}")
+    if meta.get("complete"):
+        found = {
+            "samples": len(ids),
+            "episodes": len(episodes),
+            "sets": dict(sorted(sets.items())),
+            "tasks": dict(sorted(tasks.items())),
+        }
+        for key, value in found.items():
+            if meta.get(key) != value:
+                problems.append(f"meta.json counts {key} {meta.get(key)}, the shards hold {value}")
+        problems += _check_exports(path, meta, ids)
     if extra:
         problems.append(f"... and {extra} more problems")
     return problems
+
+
+def _check_record(shard: Path, record) -> list[str]:
+    """The shard against its size and SHA-256 in meta.json's "outputs"."""
+    if not isinstance(record, dict):
+        return [f"shard {shard.name}: meta.json records no size and hash for it"]
+    size = shard.stat().st_size
+    if size != record.get("bytes"):
+        return [
+            f"shard {shard.name}: {size} bytes, meta.json recorded {record.get('bytes')}; a resume converts it again"
+        ]
+    if file_sha256(shard) != record.get("sha256"):
+        return [f"shard {shard.name}: its SHA-256 is not the one meta.json recorded (the file changed); a resume "
+                f"converts it again"]
+    return []
+
+
+def _check_exports(path: Path, meta: dict, ids: list[str]) -> list[str]:
+    """The exports `convert --export` wrote into the conversion: their listing names every sample, in order, and
+    every image file it names exists."""
+    out = []
+    fix = "remove {0}/ and run the same `vimagen convert --export {0}` again"
+    llara = path / "llara"
+    if llara.is_dir():
+        listing = llara / f"{meta.get('format')}.json"
+        try:
+            entries = json.loads(listing.read_text())
+            images = [(llara, p) for e in entries for p in e["image"]]
+            out += _check_listing("llara", listing, [e["id"] for e in entries], images, ids)
+        except FileNotFoundError:
+            out.append(f"llara/{listing.name}: missing; {fix.format('llara')}")
+        except (ValueError, TypeError, KeyError) as err:
+            out.append(f"llara/{listing.name}: unreadable ({type(err).__name__}: {err}); {fix.format('llara')}")
+    internvl = path / "internvl"
+    if internvl.is_dir():
+        try:
+            (entry,) = json.loads((internvl / "internvl_meta.json").read_text()).values()
+            root, annotation = internvl / entry["root"], internvl / entry["annotation"]  # absolute paths stay
+            lines = [json.loads(line) for line in annotation.read_text().splitlines() if line.strip()]
+            images = [(root, p) for e in lines for p in ([e["image"]] if isinstance(e["image"], str) else e["image"])]
+            out += _check_listing("internvl", annotation, [e["id"] for e in lines], images, ids)
+            if entry.get("length") != len(ids):
+                out.append(f"internvl/internvl_meta.json: length {entry.get('length')}, the conversion holds "
+                           f"{len(ids)} samples; {fix.format('internvl')}")
+        except FileNotFoundError as err:
+            out.append(f"internvl: {Path(err.filename).name} is missing; {fix.format('internvl')}")
+        except (ValueError, TypeError, KeyError) as err:
+            out.append(f"internvl: its listing is unreadable ({type(err).__name__}: {err}); {fix.format('internvl')}")
+    return out
+
+
+def _check_listing(target: str, listing: Path, listed: list[str], images: list[tuple[Path, str]],
+                   ids: list[str]) -> list[str]:
+    out = []
+    fix = f"remove {target}/ and run the same `vimagen convert --export {target}` again"
+    if listed != ids:
+        out.append(f"{target}/{listing.name}: lists {len(listed)} samples, the conversion holds {len(ids)} (or "
+                   f"another order); {fix}")
+    missing = sorted({p for root, p in images if not (root / p).is_file()})
+    if missing:
+        out.append(f"{target}: {len(missing)} image files named in {listing.name} are missing (first: "
+                   f"{missing[0]}); {fix}")
+    return out

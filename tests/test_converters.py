@@ -461,7 +461,9 @@ def test_validate_reports_a_broken_answer(converted, tmp_path):
     out, meta = converted
     broken = tmp_path / "broken"
     broken.mkdir()
-    (broken / "meta.json").write_text((out / "meta.json").read_text())
+    copied = json.loads((out / "meta.json").read_text())
+    del copied["outputs"]  # the shards are rewritten below: their recorded sizes and hashes no longer apply
+    (broken / "meta.json").write_text(json.dumps(copied))
     for name in meta["shards"]:
         table = pq.read_table(out / name)
         rows = table.to_pylist()
