@@ -214,7 +214,11 @@ def prepare_output(out: Path, options: ConvertOptions, source: dict) -> dict:
     """Check `out` (absent, empty, or a conversion with the same options of the same source dataset) and return
     its meta; refusals say what differs. Call with the output's lock held."""
     meta_path = out / "meta.json"
-    if any(out.iterdir()):
+    entries = list(out.iterdir())
+    if entries and all(TEMP_NAME.fullmatch(p.name) and is_ours(p.name) for p in entries):
+        remove_temporaries(out)  # a run killed before its first meta.json
+        entries = []
+    if entries:
         meta = read_meta(meta_path)
         if meta is None or meta.get("kind") != KIND:
             raise ConvertError(

@@ -115,6 +115,11 @@ def validate_converted(path: str | Path) -> list[str]:
         return [str(err)]
     if meta is None or meta.get("kind") != KIND:
         return [f"{path} has no meta.json with kind {KIND!r}"]
+    if (path / "manifest.json").exists() and "options" not in meta:
+        return [
+            "meta.json: kind 'conversations' was edited: the directory holds a generated dataset (manifest.json, "
+            "no conversion options); restore \"kind\": \"episodes\""
+        ]
     problems: list[str] = []
     again = "run the same `vimagen convert` again"
     if is_busy(path):
@@ -227,7 +232,8 @@ def _check_exports(path: Path, meta: dict, ids: list[str]) -> list[str]:
     if internvl.is_dir():
         try:
             (entry,) = json.loads((internvl / "internvl_meta.json").read_text()).values()
-            root, annotation = internvl / entry["root"], internvl / entry["annotation"]  # absolute paths stay
+            # this export's own files, also where the paths are absolute ones written before a move or copy
+            root, annotation = _here(internvl, entry["root"]), _here(internvl, entry["annotation"])
             lines = [json.loads(line) for line in annotation.read_text().splitlines() if line.strip()]
             images = [(root, p) for e in lines for p in ([e["image"]] if isinstance(e["image"], str) else e["image"])]
             out += _check_listing("internvl", annotation, [e["id"] for e in lines], images, ids)
@@ -239,6 +245,11 @@ def _check_exports(path: Path, meta: dict, ids: list[str]) -> list[str]:
         except (ValueError, TypeError, KeyError) as err:
             out.append(f"internvl: its listing is unreadable ({type(err).__name__}: {err}); {fix.format('internvl')}")
     return out
+
+
+def _here(export: Path, path: str) -> Path:
+    """`path` of internvl_meta.json inside the export directory `export` (relative, or absolute: its last part)."""
+    return export / (Path(path).name if Path(path).is_absolute() else path)
 
 
 def _check_listing(target: str, listing: Path, listed: list[str], images: list[tuple[Path, str]],

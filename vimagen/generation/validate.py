@@ -24,7 +24,7 @@ from vimagen.generation.generate import (
     row_config,
     summary,
 )
-from vimagen.generation.manifest import CARD, META, Manifest, UnitRecord, differing, load_manifest, short
+from vimagen.generation.manifest import CARD, MANIFEST, META, Manifest, UnitRecord, differing, load_manifest, short
 from vimagen.recorder import EPISODE_FEATURES, SCHEMA, VIEWS, decode_png, file_sha256
 from vimagen.records import episode_id
 from vimagen.sim.cameras import HEIGHT, WIDTH
@@ -42,6 +42,9 @@ def validate(path: str | Path) -> list[str]:
     problems: list[str] = []
     meta = _meta(path)
     if isinstance(meta, str):
+        if not (path / MANIFEST).exists():  # nothing says what the directory is: a conversion, perhaps
+            return [f"{meta.split(';')[0]}; with no {MANIFEST} either, nothing says what {path} holds: convert or "
+                    f"generate it again"]
         problems.append(meta)
         meta = None
     kind = meta.get("kind") if meta is not None else None
@@ -49,6 +52,9 @@ def validate(path: str | Path) -> list[str]:
         from converters.validate import validate_converted  # written with the converters; imported only here
 
         return list(validate_converted(path))
+    if meta is not None and kind == "episodes" and not (path / MANIFEST).exists() and "options" in meta:
+        return [f"{META}: kind 'episodes' was edited: the directory holds a conversion (conversion options, no "
+                f"{MANIFEST}); restore \"kind\": \"conversations\""]
     if meta is not None and kind != "episodes":
         problems.append(f"{META}: kind {kind!r} is neither 'episodes' (a generated dataset) nor 'conversations' "
                         f"(a conversion); it was edited: restore it")
