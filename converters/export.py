@@ -5,7 +5,7 @@
   VIMA stored its frames) and "<episode>/rgb_front/a_<name>.png" for prompt assets (PNG, as LLaRA unpacked
   them).
 - internvl: InternVL's fine-tuning data: a meta JSON ({name: {"root", "annotation", "data_augment",
-  "repeat_time", "length"}}), one JSONL line per sample with "<image>" placeholders (LLaRA's "<imageK>" tokens
+  "repeat_time", "length"}}, paths relative to the meta file's directory), one JSONL line per sample with "<image>" placeholders (LLaRA's "<imageK>" tokens
   are rewritten; their order must be the images' order), and the same image files under images/.
 The export is built in a temporary directory and renamed when complete; what a killed export left is removed
 by the next export to the same place (and by `vimagen convert` for the exports inside a conversion).
@@ -155,9 +155,9 @@ def export_conversion(conv: str | Path, out: str | Path, target: str) -> int:
                 f.write("\n]\n")
         if target == "internvl":
             internvl_meta = {
-                name: {
-                    "root": str(out / "images") + "/",
-                    "annotation": str(out / listing.name),
+                name: {  # relative to this file, so the export can be moved or copied
+                    "root": "images/",
+                    "annotation": listing.name,
                     "data_augment": False,
                     "repeat_time": 1,
                     "length": n,
