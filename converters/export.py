@@ -5,8 +5,9 @@
   VIMA stored its frames) and "<episode>/rgb_front/a_<name>.png" for prompt assets (PNG, as LLaRA unpacked
   them).
 - internvl: InternVL's fine-tuning data: a meta JSON ({name: {"root", "annotation", "data_augment",
-  "repeat_time", "length"}}, paths relative to the meta file's directory), one JSONL line per sample with "<image>" placeholders (LLaRA's "<imageK>" tokens
-  are rewritten; their order must be the images' order), and the same image files under images/.
+  "repeat_time", "length"}}, its paths relative to the meta file's directory), one JSONL line per sample with
+  "<image>" placeholders (LLaRA's "<imageK>" tokens are rewritten; their order must be the images' order), and
+  the same image files under images/.
 The export is built in a temporary directory and renamed when complete; what a killed export left is removed
 by the next export to the same place (and by `vimagen convert` for the exports inside a conversion).
 """
