@@ -23,7 +23,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
+
+from vimagen.recorder import file_sha256
 
 from .convert import KIND, read_meta
 from .episodes import ConvertError
@@ -59,10 +62,19 @@ def conversion_shards(conv: Path) -> tuple[dict, list[Path]]:
     if not meta.get("complete") or not isinstance(meta.get("shards"), list) or "format" not in meta:
         raise ConvertError(f"conversion {conv} is incomplete; run the same `vimagen convert` command again")
     shards = [conv / name for name in meta["shards"]]
+    outputs = meta.get("outputs") if isinstance(meta.get("outputs"), dict) else {}
     for shard in shards:
         if not shard.is_file():
             raise ConvertError(
                 f"conversion {conv} lacks its shard {shard.name}; run the same `vimagen convert` command again"
+            )
+        record = outputs.get(shard.name)
+        if isinstance(record, dict) and (
+            shard.stat().st_size != record.get("bytes") or file_sha256(shard) != record.get("sha256")
+        ):
+            raise ConvertError(
+                f"conversion {conv}: shard {shard.name} changed since it was written (size or SHA-256); run the "
+                "same `vimagen convert` command again to convert it anew"
             )
     return meta, shards
 
@@ -92,10 +104,15 @@ def _alive(pid: int) -> bool:
 
 def iter_rows(shards: list[Path]) -> Iterator[dict]:
     for shard in shards:
-        for batch in pq.ParquetFile(shard).iter_batches(
-            batch_size=256, columns=["id", "images", "conversations"]
-        ):
-            yield from batch.to_pylist()
+        try:
+            for batch in pq.ParquetFile(shard).iter_batches(
+                batch_size=256, columns=["id", "images", "conversations"]
+            ):
+                yield from batch.to_pylist()
+        except (pa.ArrowException, OSError) as err:
+            raise ConvertError(
+                f"conversion shard {shard} does not read ({err}); run the same `vimagen convert` command again"
+            ) from None
 
 
 def internvl_conversations(row: dict) -> list[dict]:

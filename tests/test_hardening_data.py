@@ -378,3 +378,15 @@ def test_a_sound_generation_and_conversion_validate(source, conversion):
     assert validate(source) == [] and validate(conversion) == []
     assert load_manifest(source).complete and all(u.sha256 for u in load_manifest(source).units.values())
     assert pq.ParquetFile(next(conversion.glob("*.parquet"))).metadata.num_rows > 0
+
+
+def test_merge_and_export_refuse_a_changed_shard(source, conversion, copy, tmp_path):
+    part = copy(source, "part")
+    flip_a_byte(part / "rotate-train-00000.parquet")
+    line = one_line_error(invoke("merge", tmp_path / "merged", part), "rotate-train-00000.parquet")
+    assert "SHA-256" in line and not (tmp_path / "merged").exists()
+
+    conv = copy(conversion, "conv")
+    flip_a_byte(conv / "rotate-train-00000.parquet", 100)
+    line = one_line_error(invoke("export", conv, "--format", "llara", "--out", tmp_path / "ex"), "changed since")
+    assert not (tmp_path / "ex").exists() and not list(tmp_path.glob(".ex.tmp-*"))

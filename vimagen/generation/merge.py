@@ -1,7 +1,8 @@
 """Join the outputs of one job split over machines (`--shard-index i --num-shards k`) into one dataset.
 
-The inputs must be complete outputs of the same command, one for each shard index; the merged directory then
-equals what the command without the split makes in one run: the same shards, byte for byte, and its manifest.
+The inputs must be complete outputs of the same command, one for each shard index, each shard intact (the size
+and SHA-256 its manifest recorded); the merged directory then equals what the command without the split makes in
+one run: the same shards, byte for byte, and its manifest.
 """
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import os
 import shutil
 from pathlib import Path
 
-from vimagen.generation.generate import Job, finish, locked
+from vimagen.generation.generate import Job, finish, locked, shard_intact
 from vimagen.generation.manifest import Manifest, differences, load_manifest
 
 
@@ -28,6 +29,10 @@ def merge(out_dir: Path, inputs: list[Path]) -> Manifest:
         if not m.complete:
             raise ValueError(f"input {path} is incomplete ({len(m.units)} of {m.units_planned} units); finish it "
                              f"with `{m.command}` first")
+        for name, rec in sorted(m.units.items()):
+            if not shard_intact(path / name, rec):
+                raise ValueError(f"input {path}: shard {name} is missing or not the file its manifest recorded "
+                                 f"(size or SHA-256); run `{m.command}` there again to regenerate it")
         manifests.append((path, m, Job.from_fingerprint(m.job)))
     first_path, _, first = manifests[0]
     by_index: dict[int, Path] = {}
