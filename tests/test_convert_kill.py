@@ -49,12 +49,14 @@ def _gone(pgid: int, timeout: float = 20) -> bool:
 
 def _contents(path) -> dict[str, str]:
     """Every file under `path` by relative name: its SHA-256, or for meta.json its JSON less what may differ
-    between runs (time taken, the command with its --out)."""
+    between runs (time taken, the command with its --out; the card only has to be there)."""
     out = {}
     for p in sorted(path.rglob("*")):
         if p.is_file():
             name = str(p.relative_to(path))
-            if name == "meta.json":
+            if name == "README.md":  # the conversion's card may name its directory
+                out[name] = "present"
+            elif name == "meta.json":
                 meta = json.loads(p.read_text())
                 out[name] = json.dumps({k: v for k, v in meta.items() if k not in ("seconds", "command")},
                                        sort_keys=True)

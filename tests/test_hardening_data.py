@@ -192,8 +192,9 @@ def test_leftovers_of_a_run_killed_before_its_first_manifest_are_cleaned(tmp_pat
     assert not list(out.glob(".*.tmp-*")) and validate(out) == []
 
 
-def test_resuming_a_finished_dataset_writes_nothing(source, copy):
-    out = copy(source, source.name)  # the card names its directory
+def test_resuming_a_finished_dataset_writes_nothing(tmp_path):
+    out = tmp_path / "finished"
+    assert invoke(*GENERATE, "--out", out).exit_code == 0
     stamps = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
     result = invoke(*GENERATE, "--out", out)
     assert result.exit_code == 0 and "nothing to do" in result.output, result.output
@@ -273,7 +274,8 @@ def test_killed_conversion_leftovers_are_reported_then_cleaned(source, conversio
     assert result.exit_code == 1 and "temporary directory left by an interrupted run" in result.output
     assert invoke("convert", source, "--format", "d-inbc", "--out", out).exit_code == 0
     assert not [p for p in out.iterdir() if ".tmp-" in p.name] and validate_converted(out) == []
-    assert snapshot(out) == snapshot(conversion)
+    data = [k for k in snapshot(conversion) if k not in ("meta.json", "README.md")]  # these name the directory
+    assert {k: snapshot(out)[k] for k in data} == {k: snapshot(conversion)[k] for k in data}
 
 
 def test_export_removes_what_a_killed_export_left(conversion, tmp_path):
