@@ -108,11 +108,11 @@ def open_source(dataset: str | Path, allow_partial: bool = False) -> Source:
         if not shard.is_file():
             why = "is missing"
         elif shard.stat().st_size != rec.bytes:
-            why = f"has {shard.stat().st_size} bytes, its manifest recorded {rec.bytes}"
+            why = f"is damaged ({shard.stat().st_size} bytes, its manifest recorded {rec.bytes})"
         else:
             digest = file_sha256(shard)
             if rec.sha256 and digest != rec.sha256:
-                why = "is not the file its manifest recorded (its SHA-256 differs)"
+                why = "is damaged (its SHA-256 is not the one its manifest recorded)"
         if why is None:
             source.shards.append(shard)
             source.sha256[name] = digest
