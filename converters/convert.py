@@ -184,8 +184,14 @@ def write_meta(path: Path, meta: dict) -> None:
 
 def source_info(source: Source) -> dict:
     """What identifies the source in meta.json: its path and generation options (its content is in "inputs")."""
-    meta = read_meta(source.path / "meta.json") if source.path.is_dir() else None
-    config = row_config(source.manifest.job) if source.manifest is not None else (meta or {}).get("config")
+    if source.manifest is not None:
+        config = row_config(source.manifest.job)
+    else:  # a shard file, or a directory without a manifest (--allow-partial): its meta.json may say
+        try:
+            meta = read_meta(source.path / "meta.json") if source.path.is_dir() else None
+        except ConvertError:
+            meta = None
+        config = (meta or {}).get("config")
     return {"path": str(source.path.resolve()), "config": config}
 
 
@@ -299,12 +305,16 @@ def convert_dataset(
     options = options.resolved()
     if workers < 1:
         raise ConvertError(f"--workers must be at least 1 (got {workers})")
-    for shard in shard_paths(dataset):
-        open_shard(shard)  # fail early, before any output, on a shard that is not an episode shard
     try:
         source = open_source(dataset, allow_partial)
-    except (FileNotFoundError, ValueError) as err:
+    except FileNotFoundError as err:
         raise DatasetError(str(err)) from None
+    except ValueError as err:
+        for shard in shard_paths(dataset):
+            open_shard(shard)  # a file that is no episode shard is the clearer problem
+        raise DatasetError(str(err)) from None
+    for shard in source.shards:
+        open_shard(shard)  # fail early, before any output, on a shard that is not an episode shard
     if out.exists() and not out.is_dir():
         raise ConvertError(f"output {out} exists and is not a directory; choose another --out")
     out.mkdir(parents=True, exist_ok=True)

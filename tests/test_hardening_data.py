@@ -392,3 +392,12 @@ def test_merge_and_export_refuse_a_changed_shard(source, conversion, copy, tmp_p
     flip_a_byte(conv / "rotate-train-00000.parquet", 100)
     line = one_line_error(invoke("export", conv, "--format", "llara", "--out", tmp_path / "ex"), "changed since")
     assert not (tmp_path / "ex").exists() and not list(tmp_path.glob(".ex.tmp-*"))
+
+
+def test_a_foreign_parquet_in_a_finished_source_is_not_converted(source, conversion, copy, tmp_path):
+    src = copy(source)
+    (src / "notes.parquet").write_bytes(b"not an episode shard")
+    (src / "meta.json").write_text("{garbage")  # the manifest is what convert trusts
+    result = invoke("convert", src, "--format", "d-inbc", "--out", tmp_path / "c")
+    assert result.exit_code == 0, result.output
+    assert shards(tmp_path / "c") == shards(conversion)
