@@ -7,9 +7,10 @@ units of at most `unit_size` (default `UNIT_SIZE`), and unit u of a task tries s
 retried. Units are independent, so any number of workers, a Ray cluster or several machines (`shard_index` of
 `num_shards`: every `num_shards`-th unit of the plan) produce the same shards, byte for byte.
 
-`run_job` drives one job into an output directory: it resumes an interrupted output made with the same options,
-refuses one made with other options, records every finished unit in the manifest (manifest.py) and, once every
-unit is done, writes `meta.json` and the dataset card (card.py).
+`run_job` drives one job into an output directory: it resumes an interrupted output made with the same options
+(keeping a shard only if it has the size and SHA-256 the manifest recorded), refuses one made with other options
+or holding anything vimagen did not write, records every finished unit in the manifest (manifest.py) and, once
+every unit is done, writes `meta.json` and the dataset card (card.py). Nothing is rewritten that would not change.
 """
 from __future__ import annotations
 
