@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,3 +39,16 @@ def locate(detector: Detector, segm: np.ndarray, objects: list[ObjectName]) -> l
 def scene_text(located: list[Located]) -> str:
     """LLaRA's scene description: "<scene>" + one "... at <b>...</b>." line per object + "</scene>"."""
     return "<scene>" + "\n".join(f"{item.text}." for item in located) + "</scene>"
+
+
+@dataclass(frozen=True)
+class Detections:
+    """The boxes behind a request's text, as the detector (and its noise) gave them.
+
+    `prompt`: per prompt asset (by name), its objects in the asset's own front view. `observations`: per
+    observation index t (0 .. the current step), the episode's objects in that front view; given for every
+    observation so far, also where the format's text does not describe it (d-inbc describes prompt assets only).
+    """
+
+    prompt: Mapping[str, tuple[Located, ...]]
+    observations: Mapping[int, tuple[Located, ...]]

@@ -1,0 +1,59 @@
+"""Policies for `vimagen eval`: a registry of names to factories, imported only when used.
+
+A spec is `name` or `name:ARG` (`openai:http://127.0.0.1:8000/v1`, `litevlp:/path/ckpt`), or `package.module:fn`
+for a user's own policy (`fn(request) -> str`). A factory is called `factory(arg, **options)` (options: `model`,
+`seed`, `timeout`, `retries`, ...; a factory takes what it needs and ignores the rest via **options) and returns a
+policy: a callable `Request -> str`, optionally with `close()`.
+"""
+from __future__ import annotations
+
+import importlib
+
+from vimagen.evaluation.policies.base import OracleHint, Policy, PolicyError, Request
+
+POLICIES: dict[str, str] = {
+    "oracle": "vimagen.evaluation.policies.oracle:make_policy",
+    "detector-oracle": "vimagen.evaluation.policies.detector_oracle:make_policy",
+    "openai": "vimagen.evaluation.policies.openai_chat:make_policy",
+    "litevlp": "litevlp_train.policy:make_policy",
+}
+EXTRA_HINT = {"litevlp": "install the train extra: pip install -e '.[train]'",
+              "openai": "install the openai client: pip install openai"}
+
+__all__ = ["POLICIES", "OracleHint", "Policy", "PolicyError", "Request", "load_policy", "split_spec"]
+
+
+def split_spec(spec: str) -> tuple[str, str | None]:
+    """(name, ARG) of `name` or `name:ARG`; ARG may itself hold colons (URLs)."""
+    name, sep, arg = spec.strip().partition(":")
+    return name, (arg if sep else None)
+
+
+def _import(target: str, what: str, hint: str | None):
+    module, _, attr = target.partition(":")
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as err:
+        fix = hint or f"check that module {module!r} is installed and importable"
+        raise PolicyError(f"policy {what!r} cannot be loaded ({err}); {fix}") from None
+    try:
+        return getattr(mod, attr)
+    except AttributeError:
+        raise PolicyError(f"policy {what!r}: module {module!r} has no {attr!r}") from None
+
+
+def load_policy(spec: str, **options) -> Policy:
+    """Build the policy that `spec` names. Raises PolicyError (one line) for an unknown or unloadable policy."""
+    name, arg = split_spec(spec)
+    if not name:
+        raise PolicyError("--policy is empty; give oracle, detector-oracle, openai:URL or module:callable")
+    if name in POLICIES:
+        factory = _import(POLICIES[name], name, EXTRA_HINT.get(name))
+        return factory(arg, **options)
+    if arg is not None and ("." in name or arg.isidentifier()):
+        fn = _import(f"{name}:{arg}", spec, None)
+        if not callable(fn):
+            raise PolicyError(f"policy {spec!r} is not callable")
+        return fn
+    raise PolicyError(f"unknown policy {spec!r}; choose {', '.join(f'{n}' for n in POLICIES)} "
+                      "(openai:URL, litevlp:CHECKPOINT) or give module:callable")
