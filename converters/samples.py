@@ -18,7 +18,8 @@ from detectors import Detector
 
 from .actions import anonymise, episode_action_texts
 from .episodes import AssetRecord, EpisodeRecord
-from .scenes import Located, locate, scene_text
+from .perception import Perception
+from .scenes import Detections, Located, locate, scene_text
 from .templates import ACTION_FORMAT, HISTORY_PREFIX
 
 MAIN_FORMATS = ("d-inbc", "inbc", "litevlp-s", "litevlp-m")
@@ -63,23 +64,51 @@ def asset_located(asset: AssetRecord, detector: Detector) -> list[Located]:
     return locate(detector, asset.front.segm_array(), asset.objects)
 
 
-def asset_text(asset: AssetRecord, detector: Detector | None) -> str:
-    """What replaces the asset's {placeholder}: inBC (no detector) names the object or keeps the placeholder
+class Describer:
+    """The detections of one episode's images, each located once by the perception's detector for that image
+    (the loop of `vimagen eval` keeps one per episode while observations are added)."""
+
+    def __init__(self, ep: EpisodeRecord, perception: Perception):
+        self.ep = ep
+        self.perception = perception
+        self._assets: dict[str, tuple[Located, ...]] = {}
+        self._frames: dict[int, tuple[Located, ...]] = {}
+
+    def asset(self, asset: AssetRecord) -> tuple[Located, ...]:
+        if asset.name not in self._assets:
+            detector = self.perception.for_asset(self.ep, asset.name)
+            self._assets[asset.name] = tuple(asset_located(asset, detector))
+        return self._assets[asset.name]
+
+    def frame(self, t: int) -> tuple[Located, ...]:
+        if t not in self._frames:
+            detector = self.perception.for_observation(self.ep, t)
+            self._frames[t] = tuple(locate(detector, self.ep.frames[t].segm_array(), self.ep.objects))
+        return self._frames[t]
+
+    def detections(self, step: int) -> Detections:
+        """Every prompt asset and every observation 0..step."""
+        return Detections({a.name: self.asset(a) for a in self.ep.assets},
+                          {t: self.frame(t) for t in range(step + 1)})
+
+
+def asset_text(asset: AssetRecord, located: tuple[Located, ...] | None) -> str:
+    """What replaces the asset's {placeholder}: inBC (no detections) names the object or keeps the placeholder
     name; D-inBC gives the object with its box, or the scene's objects with theirs."""
     if asset.type == "scene":
-        return asset.name if detector is None else scene_text(asset_located(asset, detector))
+        return asset.name if located is None else scene_text(list(located))
     obj = asset.objects[0]
-    if detector is None:
+    if located is None:
         return obj.text
-    found = [item for item in asset_located(asset, detector) if item.obj.obj_id == obj.obj_id]
+    found = [item for item in located if item.obj.obj_id == obj.obj_id]
     return found[0].text if found else obj.text
 
 
-def rewrite_prompt(ep: EpisodeRecord, detector: Detector | None, tokens: dict[str, str] | None = None) -> str:
+def rewrite_prompt(ep: EpisodeRecord, describer: Describer | None, tokens: dict[str, str] | None = None) -> str:
     """The task prompt with every {placeholder} rewritten; `tokens` prefix a placeholder's text (images)."""
     prompt = ep.prompt
     for asset in ep.assets:
-        text = (tokens or {}).get(asset.name, "") + asset_text(asset, detector)
+        text = (tokens or {}).get(asset.name, "") + asset_text(asset, describer and describer.asset(asset))
         prompt = prompt.replace("{" + asset.name + "}", text)
     return prompt
 
@@ -102,64 +131,76 @@ def answer_text(acts: list[str], step: int, mode: str) -> str:
     return "\n".join(f"Step {n + 1}: {acts[n]}" for n in range(step, last))
 
 
-def main_samples(
+@dataclass(frozen=True)
+class StepRequest:
+    """What a model sees before action `step`: its images and the human turn (and, when asked, the detections
+    behind the text)."""
+
+    images: list[ImageRef]
+    human: str
+    detections: Detections | None = None
+
+
+def step_request(
     ep: EpisodeRecord,
     fmt: str,
-    detector: Detector,
-    answer: str = "multi",
+    step: int,
+    acts: list[str],
+    describer: Describer,
     image_order: str = "collection",
     max_history: int = 4,
-) -> Iterator[Sample]:
-    """One sample per action of the episode, in the format `fmt` (one of MAIN_FORMATS)."""
-    acts = episode_action_texts(ep)
+    with_detections: bool = False,
+) -> StepRequest:
+    """The request of action `step` of `ep` in format `fmt` (one of MAIN_FORMATS): the one function that writes
+    the human turn and images of every training sample and of every step `vimagen eval` asks a policy.
+
+    `acts` holds at least the texts of actions 0..step-1 (the history); `ep.frames` at least observations
+    0..step. `describer` locates the objects (and caches the episode's detections between steps)."""
     action_format = ACTION_FORMAT[ep.end_effector]
-
-    def sample(step: int, images: list[ImageRef], human: str) -> Sample:
-        return Sample(
-            f"{ep.key}_{step}",
-            fmt,
-            ep.task,
-            ep.partition,
-            ep.key,
-            step,
-            images,
-            human,
-            answer_text(acts, step, answer),
-        )
-
+    detections = describer.detections(step) if with_detections else None
     if fmt != "litevlp-m":
-        prompt = rewrite_prompt(ep, None if fmt == "inbc" else detector)
+        prompt = rewrite_prompt(ep, None if fmt == "inbc" else describer)
         head = "<image0>\n<task>" + prompt + "</task>\n" + action_format
-        for i in range(len(acts)):
-            yield sample(i, [frame_image(ep, i, "current")], head + history_text(acts, i))
-        return
+        return StepRequest([frame_image(ep, step, "current")], head + history_text(acts, step), detections)
 
     goals = goal_assets(ep)
     interleaved = image_order == "interleaved"
     goal_tokens = {a.name: f"<image{k}>\n" for k, a in enumerate(goals)} if interleaved else None
-    task = "<task>" + rewrite_prompt(ep, detector, goal_tokens) + "</task>\n" + action_format
-    frame_scenes: dict[int, str] = {}
-
-    def frame_scene(t: int) -> str:
-        if t not in frame_scenes:
-            frame_scenes[t] = scene_text(locate(detector, ep.frames[t].segm_array(), ep.objects))
-        return frame_scenes[t]
+    task = "<task>" + rewrite_prompt(ep, describer, goal_tokens) + "</task>\n" + action_format
 
     def token(k: int) -> str:
         return f"<image{k}>\n" if interleaved else ""
 
+    history = list(range(max(0, step - max_history), step))
+    images = (
+        [asset_image(ep, a, "goal") for a in goals]
+        + [frame_image(ep, j, "history") for j in history]
+        + [frame_image(ep, step, "current")]
+    )
+    k0 = len(goals)
+    observed = "".join(
+        LITEVLP_OBSERVATION.format(step=j + 1) + token(k0 + n) + scene_text(list(describer.frame(j)))
+        for n, j in enumerate(history)
+    )
+    observed += LITEVLP_CURRENT + token(len(images) - 1) + scene_text(list(describer.frame(step)))
+    prefix = "" if interleaved else "".join(f"<image{k}>\n" for k in range(len(images)))
+    return StepRequest(images, prefix + task + history_text(acts, step) + observed, detections)
+
+
+def main_samples(
+    ep: EpisodeRecord,
+    fmt: str,
+    detector: Detector | Perception,
+    answer: str = "multi",
+    image_order: str = "collection",
+    max_history: int = 4,
+) -> Iterator[Sample]:
+    """One sample per action of the episode, in the format `fmt` (one of MAIN_FORMATS); `detector` may be a
+    Perception (a detector with noise on chosen descriptions)."""
+    acts = episode_action_texts(ep)
+    perception = detector if isinstance(detector, Perception) else Perception(detector)
+    describer = Describer(ep, perception)
     for i in range(len(acts)):
-        history = list(range(max(0, i - max_history), i))
-        images = (
-            [asset_image(ep, a, "goal") for a in goals]
-            + [frame_image(ep, j, "history") for j in history]
-            + [frame_image(ep, i, "current")]
-        )
-        k0 = len(goals)
-        observed = "".join(
-            LITEVLP_OBSERVATION.format(step=j + 1) + token(k0 + n) + frame_scene(j)
-            for n, j in enumerate(history)
-        )
-        observed += LITEVLP_CURRENT + token(len(images) - 1) + frame_scene(i)
-        prefix = "" if interleaved else "".join(f"<image{k}>\n" for k in range(len(images)))
-        yield sample(i, images, prefix + task + history_text(acts, i) + observed)
+        req = step_request(ep, fmt, i, acts, describer, image_order, max_history)
+        yield Sample(f"{ep.key}_{i}", fmt, ep.task, ep.partition, ep.key, i, req.images, req.human,
+                     answer_text(acts, i, answer))

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from detectors import Detector
+from detectors import Detection, Detector
 
 from .episodes import ObjectName
 from .geometry import box_numbers, box_text
@@ -31,9 +31,18 @@ def locate(detector: Detector, segm: np.ndarray, objects: list[ObjectName]) -> l
     by_id = {o.obj_id: o for o in objects}
     height, width = segm.shape
     return [
-        Located(by_id[d.obj_id], box_numbers(d.box, width, height))
+        Located(_name(d, by_id), box_numbers(d.box, width, height))
         for d in detector.detect(segm, [o.obj_id for o in objects])
     ]
+
+
+def _name(d: Detection, by_id: dict[int, ObjectName]) -> ObjectName:
+    """The object as the detector names it: its own name unless the detector read other words (label noise) or
+    found an object that is not there (spurious)."""
+    own = by_id.get(d.obj_id)
+    if own is not None and d.texture is None and d.shape is None:
+        return own
+    return ObjectName(d.obj_id, d.shape or own.shape, d.texture or own.texture)
 
 
 def scene_text(located: list[Located]) -> str:
