@@ -204,6 +204,11 @@ from converters.cli import export as _export
 app.command("convert")(_convert)
 app.command("export")(_export)
 
+# Closed-loop evaluation commands live with the evaluation package.
+from vimagen.evaluation.cli import eval_command as _eval  # noqa: E402
+
+app.command("eval")(_eval)
+
 
 def main() -> None:  # pragma: no cover
     app()

@@ -20,7 +20,7 @@ POLICIES: dict[str, str] = {
 EXTRA_HINT = {"litevlp": "install the train extra: pip install -e '.[train]'",
               "openai": "install the openai client: pip install openai"}
 
-__all__ = ["POLICIES", "OracleHint", "Policy", "PolicyError", "Request", "load_policy", "split_spec"]
+__all__ = ["POLICIES", "OracleHint", "Policy", "PolicyError", "Request", "check_policy", "load_policy", "split_spec"]
 
 
 def split_spec(spec: str) -> tuple[str, str | None]:
@@ -42,14 +42,24 @@ def _import(target: str, what: str, hint: str | None):
         raise PolicyError(f"policy {what!r}: module {module!r} has no {attr!r}") from None
 
 
-def load_policy(spec: str, **options) -> Policy:
-    """Build the policy that `spec` names. Raises PolicyError (one line) for an unknown or unloadable policy."""
+def check_policy(spec: str, **options) -> None:
+    """Fail early, before any output is written, on a policy that cannot be built: the factory must import, and
+    a factory module's optional `check(arg, **options)` (e.g. is the server reachable) must pass. Raises
+    PolicyError."""
     name, arg = split_spec(spec)
+    if name in POLICIES:
+        _import(POLICIES[name], name, EXTRA_HINT.get(name))
+        module = importlib.import_module(POLICIES[name].partition(":")[0])
+        check = getattr(module, "check", None)
+        if check is not None:
+            check(arg, **options)
+    else:
+        _resolve_callable(spec, name, arg)
+
+
+def _resolve_callable(spec: str, name: str, arg: str | None):
     if not name:
         raise PolicyError("--policy is empty; give oracle, detector-oracle, openai:URL or module:callable")
-    if name in POLICIES:
-        factory = _import(POLICIES[name], name, EXTRA_HINT.get(name))
-        return factory(arg, **options)
     if arg is not None and ("." in name or arg.isidentifier()):
         fn = _import(f"{name}:{arg}", spec, None)
         if not callable(fn):
@@ -57,3 +67,12 @@ def load_policy(spec: str, **options) -> Policy:
         return fn
     raise PolicyError(f"unknown policy {spec!r}; choose {', '.join(f'{n}' for n in POLICIES)} "
                       "(openai:URL, litevlp:CHECKPOINT) or give module:callable")
+
+
+def load_policy(spec: str, **options) -> Policy:
+    """Build the policy that `spec` names. Raises PolicyError (one line) for an unknown or unloadable policy."""
+    name, arg = split_spec(spec)
+    if name in POLICIES:
+        factory = _import(POLICIES[name], name, EXTRA_HINT.get(name))
+        return factory(arg, **options)
+    return _resolve_callable(spec, name, arg)

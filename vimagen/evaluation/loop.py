@@ -1,0 +1,184 @@
+"""One evaluated episode: at every step the converters' own request, the policy's answer, the parser, the world.
+
+Each step builds the request with `converters.samples.step_request` (the function that writes every training
+sample), asks the policy, reads the answer with `converters.parse.first_action` and executes that action through
+`vimagen.sim.episode.run_episode`, which checks success and failure after every action. An answer the parser
+cannot read is recorded as a parse failure and ends the episode as failed; with `on_parse_error="random"` a random
+action (LLaRA's fallback) is executed instead, and the failure is still counted. A policy that raises ends the
+episode as failed with the error as its reason.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from converters.actions import action_text
+from converters.episodes import AssetRecord, EpisodeRecord, ObjectName, View, decode_png
+from converters.geometry import X_BOUNDS, Y_BOUNDS
+from converters.parse import AnswerError, first_action
+from converters.perception import Perception
+from converters.samples import MAIN_FORMATS, Describer, step_request
+from detectors import ExactDetector, NoiseSpec
+from vimagen.evaluation.policies.base import OracleHint, Policy, Request
+from vimagen.recorder import encode_png
+from vimagen.records import IDENTITY, Action, Episode, yaw_quaternion
+from vimagen.rng import stable_hash
+from vimagen.sim.episode import EpisodeState, run_episode
+from vimagen.sim.world import World
+
+PARSE_ERROR_MODES = ("fail", "random")
+DEFAULT_MAX_STEPS = 8  # LLaRA's evaluation budget
+BUDGET_SPENT = "step budget spent"
+
+
+@dataclass(frozen=True)
+class EvalOptions:
+    """What decides the requests a policy gets and how its answers are used.
+
+    Args:
+        format: the conversation format of the requests (one of converters.samples.MAIN_FORMATS).
+        max_steps: at most this many actions per episode (LLaRA: 8).
+        on_parse_error: "fail" (the episode ends as failed) or "random" (LLaRA's random action).
+        noise: detector noise on the request's descriptions (detectors.noise).
+        image_order, max_history: litevlp-m's image layout, as in `vimagen convert`.
+    """
+
+    format: str = "d-inbc"
+    max_steps: int = DEFAULT_MAX_STEPS
+    on_parse_error: str = "fail"
+    noise: NoiseSpec = field(default_factory=NoiseSpec)
+    image_order: str = "collection"
+    max_history: int = 4
+
+    def __post_init__(self) -> None:
+        if self.format not in MAIN_FORMATS:
+            raise ValueError(f"unknown format {self.format!r}; choose one of {', '.join(MAIN_FORMATS)}")
+        if self.max_steps < 1:
+            raise ValueError(f"--max-steps must be at least 1 (got {self.max_steps})")
+        if self.on_parse_error not in PARSE_ERROR_MODES:
+            raise ValueError(f"unknown --on-parse-error {self.on_parse_error!r}; choose fail or random")
+
+
+@dataclass
+class StepRecord:
+    """One step: the request's id, the answer, the action executed (None when none was) and what it cost."""
+
+    request_id: str
+    answer: str
+    action: Action | None
+    parse_error: str | None
+    random_action: bool
+    latency_s: float
+
+
+@dataclass
+class EvalEpisode:
+    task: str
+    partition: str
+    seed: int
+    success: bool
+    failure: str | None
+    steps: list[StepRecord]
+    episode: Episode  # the simulated episode: prompt, assets, observations, executed actions
+    policy_seconds: float = 0.0
+
+    @property
+    def parse_failures(self) -> int:
+        return sum(s.parse_error is not None for s in self.steps)
+
+    @property
+    def budget_spent(self) -> bool:
+        return self.failure == BUDGET_SPENT
+
+
+def random_action(task: str, partition: str, seed: int, step: int) -> Action:
+    """LLaRA's fallback for an unreadable answer: pick and place anywhere in the workspace, any turn; drawn from
+    a generator of (task, partition, seed, step), so a rerun executes the same one."""
+    rng = np.random.default_rng([stable_hash("random-action"), stable_hash(task), stable_hash(partition), seed, step])
+    pick = (float(rng.uniform(*X_BOUNDS)), float(rng.uniform(*Y_BOUNDS)))
+    place = (float(rng.uniform(*X_BOUNDS)), float(rng.uniform(*Y_BOUNDS)))
+    turn = int(rng.integers(-359, 360))
+    return Action(pick, place, IDENTITY, yaw_quaternion(math.radians(-turn)))
+
+
+def _view(obs) -> View:
+    return View(encode_png(obs.rgb_front), encode_png(obs.segm_front))
+
+
+class LiveEpisode:
+    """The episode so far in the converters' record (front views as PNG, as recorded), grown step by step."""
+
+    def __init__(self, state: EpisodeState, task: str, partition: str, seed: int, perception: Perception):
+        from vimagen.records import episode_id
+
+        objects = [ObjectName(o.obj_id, o.shape, o.texture) for o in state.task.world.objects]
+        assets = [AssetRecord(a.name, a.type, [ObjectName(o.obj_id, o.shape, o.texture) for o in a.objects],
+                              _view(a.image)) for a in state.prompt_assets]
+        self.record = EpisodeRecord(episode_id(task, partition, seed), task, partition, seed, state.prompt,
+                                    state.task.end_effector, objects, [], assets, [])
+        self.describer = Describer(self.record, perception)
+        self.exact = self.describer if not perception.noise.active else \
+            Describer(self.record, Perception(ExactDetector()))
+        self.acts: list[str] = []  # the text of every executed action (the request's history)
+
+    def update(self, state: EpisodeState) -> EpisodeRecord:
+        for obs in state.observations[len(self.record.frames):]:
+            self.record.frames.append(_view(obs))
+        return self.record
+
+
+def evaluate_episode(world: World, task: str, partition: str, seed: int, policy: Policy,
+                     options: EvalOptions) -> EvalEpisode:
+    """Play one episode of (task, partition, seed) with `policy` answering the converters' requests."""
+    perception = Perception(ExactDetector(), options.noise)
+    uses_oracle = bool(getattr(policy, "uses_oracle", False))
+    steps: list[StepRecord] = []
+    live: list[LiveEpisode] = []
+    stop: list[str] = []
+    spent = [0.0]
+
+    def act(state: EpisodeState) -> Action | None:
+        if not live:
+            live.append(LiveEpisode(state, task, partition, seed, perception))
+        ep = live[0]
+        record = ep.update(state)
+        step = len(state.actions)
+        built = step_request(record, options.format, step, ep.acts, ep.describer, options.image_order,
+                             options.max_history, with_detections=True)
+        hint = OracleHint(state.task.oracle(), ep.exact.detections(step)) if uses_oracle else None
+        request = Request(f"{record.key}_{step}", options.format, task, partition, seed, step, built.human,
+                          tuple(decode_png(image.data) for image in built.images),
+                          tuple(image.role for image in built.images), built.detections, record.end_effector, hint)
+        t0 = time.perf_counter()
+        try:
+            answer = policy(request)
+        except Exception as err:  # a policy's own failure ends this episode, recorded, and the run goes on
+            spent[0] += time.perf_counter() - t0
+            reason = f"policy error: {type(err).__name__}: {err}".splitlines()[0][:300]
+            steps.append(StepRecord(request.id, "", None, reason, False, time.perf_counter() - t0))
+            stop.append(reason)
+            return None
+        latency = time.perf_counter() - t0
+        spent[0] += latency
+        if not isinstance(answer, str):
+            answer = "" if answer is None else str(answer)
+        try:
+            action, error, fallback = first_action(answer), None, False
+        except AnswerError as err:
+            error = str(err)
+            if options.on_parse_error == "fail":
+                steps.append(StepRecord(request.id, answer, None, error, False, latency))
+                stop.append(f"parse failure at step {step + 1}: {error}")
+                return None
+            action, fallback = random_action(task, partition, seed, step), True
+        steps.append(StepRecord(request.id, answer, action, error, fallback, latency))
+        ep.acts.append(action_text(action, None, record.end_effector))
+        return action
+
+    episode = run_episode(world, task, partition, seed, policy=act, max_steps=options.max_steps)
+    failure = stop[0] if stop else episode.failure
+    return EvalEpisode(task, partition, seed, episode.success, None if episode.success else failure, steps, episode,
+                       spent[0])

@@ -1,0 +1,302 @@
+"""A whole evaluation: a plan of units (task, partition, seed block), run in worker processes, one shard each.
+
+Seeds and budgets follow LLaRA's evaluation: episode k of a task uses seed 200000 + k in every partition, over the
+partition's task list, at most 8 steps. The output directory holds `eval.json` (the options; "complete" once every
+shard is there), the shards, and `summary.json` / `summary.md`. A shard is complete or absent, so the same command
+again runs only the missing units; other options are refused. Each worker builds its own policy from the spec
+(one model per worker) and its own PyBullet world.
+"""
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor, as_completed
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import pyarrow.parquet as pq
+
+from detectors import NoiseSpec, parse_noise
+from vimagen import GENERATOR_VERSION
+from vimagen.evaluation.loop import DEFAULT_MAX_STEPS, EvalOptions, evaluate_episode
+from vimagen.evaluation.records import SUMMARY_COLUMNS, EvalShardWriter
+from vimagen.recorder import SHARD_PATTERN, write_json_atomic
+from vimagen.sim.partitions import PARTITION_TASKS, PARTITIONS
+
+EVAL_SEED = 200_000
+UNIT_SIZE = 5
+EVAL_META = "eval.json"
+KIND = "evaluation"
+TEMP_GLOB = ".*.tmp-*"
+
+
+class EvalError(ValueError):
+    """A mistake in an evaluation's input or options, or an output that is not ours: one line."""
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Everything that decides an evaluation's records (worker counts, timeouts and retries do not)."""
+
+    policy: str
+    partitions: tuple[str, ...]
+    episodes: int
+    tasks: tuple[str, ...] | None = None  # None: each partition's whole task list
+    model: str | None = None
+    format: str = "d-inbc"
+    max_steps: int = DEFAULT_MAX_STEPS
+    on_parse_error: str = "fail"
+    noise: str = ""
+    noise_on: tuple[str, ...] = ("prompt", "observations")
+    image_order: str = "collection"
+    max_history: int = 4
+    first_seed: int = EVAL_SEED
+    version: str = GENERATOR_VERSION
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise EvalError(f"--episodes must be at least 1 (got {self.episodes})")
+        if not self.partitions:
+            raise EvalError("--partitions is empty; give a comma list of L1, L2, L3, L4 (or train)")
+        for p in self.partitions:
+            if p not in PARTITIONS:
+                raise EvalError(f"unknown partition {p!r}; choose from {', '.join(PARTITIONS)}")
+        try:
+            self.options()
+        except ValueError as err:
+            raise EvalError(str(err)) from None
+        self.task_lists()
+
+    def noise_spec(self) -> NoiseSpec:
+        return parse_noise(self.noise, ",".join(self.noise_on))
+
+    def options(self) -> EvalOptions:
+        return EvalOptions(self.format, self.max_steps, self.on_parse_error, self.noise_spec(), self.image_order,
+                           self.max_history)
+
+    def task_lists(self) -> dict[str, tuple[str, ...]]:
+        """The tasks evaluated in each partition. Raises EvalError for an unknown task or a partition left empty."""
+        from vimagen.sim.tasks import TASKS
+
+        if self.tasks is not None:
+            for t in self.tasks:
+                if t not in TASKS:
+                    raise EvalError(f"unknown task {t!r}; run `vimagen tasks` to list the {len(TASKS)} tasks")
+        lists = {}
+        for p in self.partitions:
+            names = tuple(t for t in PARTITION_TASKS[p] if t in TASKS and (self.tasks is None or t in self.tasks))
+            if not names:
+                raise EvalError(f"partition {p} has none of the tasks {', '.join(self.tasks or ())}; it defines "
+                                f"{', '.join(PARTITION_TASKS[p])}: drop it from --partitions or change --tasks")
+            lists[p] = names
+        return lists
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["partitions"], d["noise_on"] = list(self.partitions), list(self.noise_on)
+        d["tasks"] = None if self.tasks is None else list(self.tasks)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> EvalConfig:
+        d = dict(d)
+        d["partitions"], d["noise_on"] = tuple(d["partitions"]), tuple(d["noise_on"])
+        d["tasks"] = None if d["tasks"] is None else tuple(d["tasks"])
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class EvalUnit:
+    task: str
+    partition: str
+    unit: int
+    seeds: tuple[int, ...]
+
+    @property
+    def shard_name(self) -> str:
+        return SHARD_PATTERN.format(task=self.task, partition=self.partition, unit=self.unit)
+
+
+def plan(config: EvalConfig, unit_size: int = UNIT_SIZE) -> list[EvalUnit]:
+    """Units in round-robin over the tasks, so every task advances together."""
+    units = []
+    for partition, tasks in config.task_lists().items():
+        for task in tasks:
+            for u, start in enumerate(range(0, config.episodes, unit_size)):
+                seeds = tuple(config.first_seed + k for k in range(start, min(config.episodes, start + unit_size)))
+                units.append(EvalUnit(task, partition, u, seeds))
+    return sorted(units, key=lambda u: u.unit)
+
+
+@dataclass
+class UnitDone:
+    unit: EvalUnit
+    episodes: int
+    successes: int
+    seconds: float
+    policy_seconds: float
+    steps: int
+
+
+# ------------------------------------------------------------------------------------------------ workers
+_WORKER: dict = {}
+
+
+def _worker_policy(spec: str, policy_options: dict):
+    if "policy" not in _WORKER:
+        from multiprocessing import util
+
+        from vimagen.evaluation.policies import load_policy
+        from vimagen.sim.world import World
+
+        _WORKER["world"] = World()
+        _WORKER["policy"] = load_policy(spec, **policy_options)
+        close = getattr(_WORKER["policy"], "close", None)
+        if close is not None:
+            util.Finalize(None, close, exitpriority=10)
+    return _WORKER["world"], _WORKER["policy"]
+
+
+def run_unit(unit: EvalUnit, out_dir: Path, config: EvalConfig, world, policy) -> UnitDone:
+    """Evaluate one unit's seeds into its shard."""
+    options, record_config = config.options(), {**config.to_dict(), "noise": config.noise_spec().text()}
+    t0, spent, successes, steps = time.perf_counter(), 0.0, 0, 0
+    with EvalShardWriter(out_dir / unit.shard_name, record_config) as shard:
+        for seed in unit.seeds:
+            result = evaluate_episode(world, unit.task, unit.partition, seed, policy, options)
+            shard.write(result)
+            spent += result.policy_seconds
+            successes += result.success
+            steps += len(result.steps)
+    return UnitDone(unit, len(unit.seeds), successes, time.perf_counter() - t0, spent, steps)
+
+
+def _pool_unit(args) -> UnitDone:
+    unit, out_dir, config, spec, policy_options = args
+    world, policy = _worker_policy(spec, policy_options)
+    return run_unit(unit, out_dir, config, world, policy)
+
+
+# ------------------------------------------------------------------------------------------------ output
+def prepare_output(out: Path, config: EvalConfig) -> dict:
+    """Check `out` (absent, empty, or an evaluation with the same options) and write its first eval.json."""
+    meta_path = out / EVAL_META
+    if out.exists() and not out.is_dir():
+        raise EvalError(f"--out {out} is a file; give a directory")
+    if out.is_dir() and any(out.iterdir()):
+        import json
+
+        try:
+            meta = json.loads(meta_path.read_text())
+        except (FileNotFoundError, ValueError):
+            raise EvalError(f"output {out} already exists and is not an evaluation; choose another --out") from None
+        if meta.get("kind") != KIND:
+            raise EvalError(f"output {out} already exists and is not an evaluation; choose another --out")
+        if meta.get("config") != config.to_dict():
+            from vimagen.generation.manifest import differences
+
+            why = "; ".join(differences(meta.get("config") or {}, config.to_dict()))
+            raise EvalError(f"output {out} holds an evaluation with other options ({why}); resume it with its own "
+                            "command, choose another --out, or remove it")
+        for tmp in out.glob(TEMP_GLOB):
+            tmp.unlink()
+        return meta
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"kind": KIND, "config": config.to_dict(), "complete": False}
+    write_json_atomic(meta_path, meta)
+    return meta
+
+
+def read_rows(out: Path, units: list[EvalUnit]) -> list[dict]:
+    """The summary columns of every episode of the units' shards."""
+    rows = []
+    for u in units:
+        rows += pq.ParquetFile(out / u.shard_name).read(columns=SUMMARY_COLUMNS).to_pylist()
+    return rows
+
+
+@dataclass
+class EvalRun:
+    out: Path
+    config: EvalConfig
+    rows: list[dict]
+    seconds: float = 0.0
+    policy_seconds: float = 0.0
+    steps: int = 0
+    already_complete: bool = False
+    done: list[UnitDone] = field(default_factory=list)
+
+
+def run_eval(out: str | Path, config: EvalConfig, workers: int = 1, policy_options: dict | None = None,
+             on_start: Callable[[int, int], None] | None = None,
+             on_unit: Callable[[UnitDone], None] | None = None, unit_size: int = UNIT_SIZE) -> EvalRun:
+    """Evaluate (or finish evaluating) `config` into `out`; write summary.json and summary.md; return the rows.
+
+    `policy_options` go to the policy factory (model, seed, timeout, retries, ...). Raises EvalError for unusable
+    input or output, PolicyError when the policy cannot be built."""
+    from vimagen.evaluation.summary import summarise, write_summary
+    from vimagen.generation.generate import locked
+
+    out = Path(out)
+    policy_options = {"model": config.model, **(policy_options or {})}
+    units = plan(config, unit_size)
+    from vimagen.evaluation.policies import check_policy, load_policy
+
+    policy = None
+    if workers <= 1:
+        policy = load_policy(config.policy, **policy_options)  # before any output: a bad policy leaves nothing
+    else:
+        check_policy(config.policy, **policy_options)
+    if out.exists() and not out.is_dir():
+        raise EvalError(f"--out {out} is a file; give a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    with locked(out):
+        meta = prepare_output(out, config)
+        todo = [u for u in units if not (out / u.shard_name).exists()]
+        run = EvalRun(out, config, [], already_complete=not todo)
+        if on_start is not None:
+            on_start(sum(len(u.seeds) for u in units), sum(len(u.seeds) for u in units if u not in todo))
+        t0 = time.perf_counter()
+
+        def done(result: UnitDone) -> None:
+            run.done.append(result)
+            run.policy_seconds += result.policy_seconds
+            run.steps += result.steps
+            if on_unit is not None:
+                on_unit(result)
+
+        if todo and (workers <= 1 or len(todo) == 1):
+            from vimagen.sim.world import World
+
+            policy = policy or load_policy(config.policy, **policy_options)
+            world = World()
+            try:
+                for unit in todo:
+                    done(run_unit(unit, out, config, world, policy))
+            finally:
+                world.close()
+                close = getattr(policy, "close", None)
+                if close is not None:
+                    close()
+        elif todo:
+            jobs = [(u, out, config, config.policy, policy_options) for u in todo]
+            # A process pool that notices a dead worker (BrokenProcessPool) instead of waiting for it.
+            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=multiprocessing.get_context("spawn")) as pool:
+                futures = [pool.submit(_pool_unit, job) for job in jobs]
+                try:
+                    for future in as_completed(futures):
+                        done(future.result())
+                except BaseException:
+                    for future in futures:
+                        future.cancel()
+                    raise
+        run.seconds = time.perf_counter() - t0
+        run.rows = read_rows(out, units)
+        summary = summarise(run.rows, config)
+        write_summary(out, summary)
+        meta.update({"complete": True, "shards": [u.shard_name for u in units],
+                     "episodes": len(run.rows),
+                     "seconds": round(meta.get("seconds", 0.0) + run.seconds, 3)})
+        write_json_atomic(out / EVAL_META, meta)
+    return run

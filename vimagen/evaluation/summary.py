@@ -1,0 +1,150 @@
+"""Success per task and partition, as LLaRA and LiteVLP report it: a table, summary.json and summary.md.
+
+A partition's figure is the mean over its tasks of each task's success rate (LLaRA's and LiteVLP's average).
+Episodes that spent the step budget and parse failures are listed, never folded into other failures.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from vimagen.recorder import write_json_atomic
+from vimagen.sim.partitions import PARTITION_TASKS, PARTITIONS
+
+
+@dataclass
+class TaskResult:
+    partition: str
+    task: str
+    episodes: int = 0
+    successes: int = 0
+    parse_failures: int = 0
+    steps: int = 0
+    budget_spent: list[int] = field(default_factory=list)  # seeds whose episode spent the step budget
+    failures: dict[str, int] = field(default_factory=dict)  # reason -> episodes
+    mean_latency_s: float = 0.0
+
+    @property
+    def success(self) -> float:
+        """Success rate in percent."""
+        return 100.0 * self.successes / self.episodes if self.episodes else 0.0
+
+
+@dataclass
+class Summary:
+    config: dict
+    results: list[TaskResult]
+
+    def partitions(self) -> list[str]:
+        return [p for p in PARTITIONS if any(r.partition == p for r in self.results)]
+
+    def tasks(self) -> list[str]:
+        order = [t for p in PARTITIONS for t in PARTITION_TASKS[p]]
+        seen = {r.task for r in self.results}
+        return [t for t in dict.fromkeys(order) if t in seen]
+
+    def get(self, partition: str, task: str) -> TaskResult | None:
+        for r in self.results:
+            if r.partition == partition and r.task == task:
+                return r
+        return None
+
+    def mean(self, partition: str) -> float:
+        """Mean over the partition's tasks of their success rates (percent)."""
+        rates = [r.success for r in self.results if r.partition == partition]
+        return sum(rates) / len(rates) if rates else 0.0
+
+    def to_dict(self) -> dict:
+        parts = {}
+        for p in self.partitions():
+            rs = [r for r in self.results if r.partition == p]
+            parts[p] = {
+                "success": round(self.mean(p), 2),
+                "episodes": sum(r.episodes for r in rs),
+                "successes": sum(r.successes for r in rs),
+                "parse_failures": sum(r.parse_failures for r in rs),
+                "budget_spent": {r.task: r.budget_spent for r in rs if r.budget_spent},
+                "tasks": {r.task: {**asdict(r), "success": round(r.success, 2)} for r in rs},
+            }
+        return {"config": self.config, "partitions": parts}
+
+
+def summarise(rows: list[dict], config) -> Summary:
+    """The per-task results of evaluated episodes (rows with the columns of records.SUMMARY_COLUMNS)."""
+    by_key: dict[tuple[str, str], TaskResult] = {}
+    latencies: dict[tuple[str, str], list[float]] = {}
+    reasons: dict[tuple[str, str], Counter] = {}
+    for row in rows:
+        key = (row["partition"], row["task"])
+        r = by_key.setdefault(key, TaskResult(*key))
+        r.episodes += 1
+        r.successes += bool(row["success"])
+        r.parse_failures += row["parse_failures"]
+        r.steps += row["steps"]
+        if row["budget_spent"]:
+            r.budget_spent.append(row["seed"])
+        if not row["success"]:
+            reason = (row["failure"] or "unknown").split(":")[0] if row["parse_failures"] else row["failure"]
+            reasons.setdefault(key, Counter())[reason or "unknown"] += 1
+        latencies.setdefault(key, []).extend(s["latency_s"] for s in row["step_records"])
+    for key, r in by_key.items():
+        r.failures = dict(reasons.get(key, Counter()).most_common())
+        lat = latencies.get(key) or [0.0]
+        r.mean_latency_s = round(sum(lat) / len(lat), 6)
+        r.budget_spent.sort()
+    cfg = config.to_dict() if hasattr(config, "to_dict") else dict(config)
+    order = {p: i for i, p in enumerate(PARTITIONS)}
+    results = sorted(by_key.values(), key=lambda r: (order[r.partition], r.task))
+    return Summary(cfg, results)
+
+
+def _cell(r: TaskResult | None) -> str:
+    return "" if r is None else f"{r.success:.1f}"
+
+
+def markdown(summary: Summary) -> str:
+    """summary.md: success % per task (rows) and partition (columns), the mean over tasks, then notes."""
+    parts = summary.partitions()
+    lines = ["| task | " + " | ".join(parts) + " |", "|---|" + "---:|" * len(parts)]
+    for t in summary.tasks():
+        lines.append(f"| {t} | " + " | ".join(_cell(summary.get(p, t)) for p in parts) + " |")
+    lines.append("| **mean over tasks** | " + " | ".join(f"**{summary.mean(p):.1f}**" for p in parts) + " |")
+    c = summary.config
+    head = [f"# Evaluation of `{c.get('policy')}`", "",
+            f"format {c.get('format')}, {c.get('episodes')} episodes per task (seeds {c.get('first_seed')}+), at most "
+            f"{c.get('max_steps')} steps, noise `{c.get('noise') or 'none'}`"
+            + (f" on {', '.join(c.get('noise_on') or [])}" if c.get("noise") else "") + ".", ""]
+    notes = [""]
+    for p in parts:
+        rs = [r for r in summary.results if r.partition == p]
+        pf = sum(r.parse_failures for r in rs)
+        budget = [f"{r.task} {r.budget_spent}" for r in rs if r.budget_spent]
+        notes.append(f"- {p}: {sum(r.successes for r in rs)}/{sum(r.episodes for r in rs)} episodes, "
+                     f"{pf} parse failures" + (f"; step budget spent: {'; '.join(budget)}" if budget else ""))
+    return "\n".join(head + lines + notes) + "\n"
+
+
+def table(summary: Summary):
+    """The same table for the terminal (rich)."""
+    from rich import box
+    from rich.table import Table
+
+    parts = summary.partitions()
+    t = Table(title=f"success % of {summary.config.get('policy')}", box=box.SIMPLE_HEAD)
+    t.add_column("task", no_wrap=True)
+    for p in parts:
+        t.add_column(p, justify="right")
+    names = summary.tasks()
+    for i, name in enumerate(names):
+        t.add_row(name, *(_cell(summary.get(p, name)) for p in parts), end_section=i == len(names) - 1)
+    t.add_row("mean over tasks", *(f"{summary.mean(p):.1f}" for p in parts), style="bold")
+    return t
+
+
+def write_summary(out: Path, summary: Summary) -> None:
+    write_json_atomic(Path(out) / "summary.json", summary.to_dict())
+    path = Path(out) / "summary.md"
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(markdown(summary))
+    tmp.replace(path)
