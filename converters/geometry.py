@@ -12,9 +12,15 @@ X_BOUNDS = (0.25, 0.75)  # table x (rows), metres
 Y_BOUNDS = (-0.5, 0.5)  # table y (columns), metres
 
 
+def position_to_subpixel(x: float, y: float) -> tuple[float, float]:
+    """(column, row) of the table point (x, y) in the front view, not truncated."""
+    return (y + 0.5) * 251 + 3, (x - 0.25) * 178 + 34
+
+
 def position_to_pixel(x: float, y: float) -> tuple[int, int]:
     """(column, row) of the table point (x, y) in the front view, truncated as LLaRA does."""
-    return int((y + 0.5) * 251 + 3), int((x - 0.25) * 178 + 34)
+    col, row = position_to_subpixel(x, y)
+    return int(col), int(row)
 
 
 def position_to_image(x: float, y: float) -> tuple[float, float]:

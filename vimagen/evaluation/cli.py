@@ -93,11 +93,10 @@ def eval_command(
                                             "nothing can overlap within an episode; see README)."),
 ) -> None:
     """Evaluate a policy in closed loop on the evaluation partitions: success per task and partition."""
+    from detectors import NoiseError, parse_noise
     from vimagen.cli import console
     from vimagen.evaluation.run import EvalConfig, EvalError
     from vimagen.evaluation.summary import summarise, table
-
-    from detectors import NoiseError, parse_noise
 
     try:
         spec = parse_noise(noise, noise_on)

@@ -151,11 +151,12 @@ def evaluate_episode(world: World, task: str, partition: str, seed: int, policy:
         hint = OracleHint(state.task.oracle(), ep.exact.detections(step)) if uses_oracle else None
         request = Request(f"{record.key}_{step}", options.format, task, partition, seed, step, built.human,
                           tuple(decode_png(image.data) for image in built.images),
-                          tuple(image.role for image in built.images), built.detections, record.end_effector, hint)
+                          tuple(image.role for image in built.images), built.detections, record.end_effector, hint,
+                          tuple(a.name for a in record.assets if a.type == "scene"))
         t0 = time.perf_counter()
         try:
             answer = policy(request)
-        except Exception as err:  # a policy's own failure ends this episode, recorded, and the run goes on
+        except Exception as err:  # noqa: BLE001 - a policy's own failure ends this episode, recorded, and the run goes on
             spent[0] += time.perf_counter() - t0
             reason = f"policy error: {type(err).__name__}: {err}".splitlines()[0][:300]
             steps.append(StepRecord(request.id, "", None, reason, False, time.perf_counter() - t0))

@@ -40,6 +40,8 @@ class Request:
         detections: the structured detections behind the text (same detector and noise).
         end_effector: "suction" or "spatula" (which answer sentence the action format asks for).
         oracle: set only for policies whose `uses_oracle` attribute is true (the reference policies).
+        scene_assets: names of the prompt assets that are scenes (seen by the observations' front camera; object
+            assets are lone renders in a frame of their own).
     """
 
     id: str
@@ -54,6 +56,7 @@ class Request:
     detections: Detections
     end_effector: str = "suction"
     oracle: OracleHint | None = None
+    scene_assets: tuple[str, ...] = ()
 
 
 Policy = Callable[[Request], str]  # returns the answer text; may have `close()` and `uses_oracle = True`
