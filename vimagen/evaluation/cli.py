@@ -23,8 +23,8 @@ def _split(spec: str | None) -> tuple[str, ...] | None:
     return tuple(dict.fromkeys(s.strip() for s in spec.split(",") if s.strip()))
 
 
-def _policy_options(model, seed, timeout, retries, concurrency) -> dict:
-    return {"model": model, "seed": seed, "timeout": timeout, "retries": retries, "concurrency": concurrency}
+def _policy_options(model, seed, timeout, retries) -> dict:
+    return {"model": model, "seed": seed, "timeout": timeout, "retries": retries}
 
 
 class _Progress:
@@ -89,8 +89,6 @@ def eval_command(
     seed: int = typer.Option(0, help="Seed handed to the policy factory (for policies that sample)."),
     timeout: float = typer.Option(60.0, help="openai: seconds per request before it is retried."),
     retries: int = typer.Option(2, help="openai: retries of a failed request."),
-    concurrency: int = typer.Option(4, help="openai: requests in flight per worker (over the episodes' steps "
-                                            "nothing can overlap within an episode; see README)."),
 ) -> None:
     """Evaluate a policy in closed loop on the evaluation partitions: success per task and partition."""
     from detectors import NoiseError, parse_noise
@@ -105,7 +103,7 @@ def eval_command(
                             image_order, max_history)
     except (EvalError, NoiseError) as err:
         _fail(str(err))
-    run = _run(out, config, workers, _policy_options(model, seed, timeout, retries, concurrency), "eval")
+    run = _run(out, config, workers, _policy_options(model, seed, timeout, retries), "eval")
     summary = summarise(run.rows, config)
     console.print(table(summary))
     pf = sum(r.parse_failures for r in summary.results)

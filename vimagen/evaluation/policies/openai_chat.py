@@ -1,0 +1,125 @@
+"""`openai:URL`: a model served behind an OpenAI-compatible chat-completions endpoint (vLLM, SGLang, LMDeploy, TGI).
+
+Each request becomes one user message: the human turn cut at its image tags (`<image0>`, ...), each tag replaced by
+its image as a base64 PNG data URL, so the images sit where the training text put them. Temperature 0, at most
+`max_tokens` answer tokens. The official `openai` client does the HTTP, the timeout (`timeout` seconds per try)
+and the retries with backoff (`retries`, on connection errors, timeouts, 429 and 5xx). A request that still fails
+raises PolicyError: `vimagen eval` records it as the episode's failure and goes on. Several requests are in flight
+with `--workers N` (one policy per worker process; the steps of one episode are sequential by nature).
+"""
+from __future__ import annotations
+
+import base64
+import os
+import re
+
+from vimagen.evaluation.policies.base import PolicyError, Request
+from vimagen.recorder import encode_png
+
+IMAGE_TAG = re.compile(r"<image(\d+)>\n?")
+CHECK_TIMEOUT = 10.0
+
+
+def _client(url: str, timeout: float, retries: int):
+    import openai
+
+    return openai.OpenAI(base_url=url, api_key=os.environ.get("OPENAI_API_KEY") or "EMPTY", timeout=timeout,
+                         max_retries=retries)
+
+
+def _need_url(arg: str | None) -> str:
+    if not arg:
+        raise PolicyError("policy openai needs the server's URL: --policy openai:http://HOST:PORT/v1")
+    if not arg.startswith(("http://", "https://")):
+        raise PolicyError(f"policy openai: {arg!r} is not an http(s) URL; write openai:http://HOST:PORT/v1")
+    return arg.rstrip("/")
+
+
+def served_models(url: str, timeout: float = CHECK_TIMEOUT) -> list[str]:
+    """The model names the server lists. Raises PolicyError (one line) when it cannot be reached."""
+    import openai
+
+    client = _client(url, min(timeout, CHECK_TIMEOUT), 0)
+    try:
+        return [m.id for m in client.models.list()]
+    except openai.APIConnectionError as err:
+        raise PolicyError(f"cannot reach the OpenAI-compatible server at {url} ({type(err).__name__}: "
+                          f"{err}); start it or fix the URL") from None
+    except openai.APIStatusError as err:
+        raise PolicyError(f"the server at {url} answered {err.status_code} to GET /models; check the URL "
+                          "(it usually ends in /v1)") from None
+    finally:
+        client.close()
+
+
+def check(arg: str | None, model: str | None = None, timeout: float = 60.0, **options) -> None:
+    url = _need_url(arg)
+    models = served_models(url, timeout)
+    if model is not None and models and model not in models:
+        raise PolicyError(f"the server at {url} does not serve model {model!r}; it serves {', '.join(models)}")
+    if model is None and not models:
+        raise PolicyError(f"the server at {url} lists no model; name one with --model")
+
+
+def message_content(request: Request) -> list[dict]:
+    """The user message's parts: text pieces and images in the order of the human turn's image tags."""
+    parts: list[dict] = []
+    pos = 0
+    for m in IMAGE_TAG.finditer(request.human):
+        if m.start() > pos:
+            parts.append({"type": "text", "text": request.human[pos:m.start()]})
+        k = int(m.group(1))
+        if k >= len(request.images):
+            raise PolicyError(f"request {request.id} names <image{k}> but has {len(request.images)} images")
+        data = base64.b64encode(encode_png(request.images[k])).decode("ascii")
+        parts.append({"type": "image_url", "image_url": {"url": f"data:image/png;base64,{data}"}})
+        pos = m.end()
+    if pos < len(request.human):
+        parts.append({"type": "text", "text": request.human[pos:]})
+    return parts
+
+
+class OpenAIChatPolicy:
+    """Asks `model` at `url` for each step's answer."""
+
+    def __init__(self, url: str, model: str, timeout: float = 60.0, retries: int = 2, max_tokens: int = 256,
+                 seed: int | None = None):
+        self.url, self.model, self.max_tokens, self.seed = url, model, max_tokens, seed
+        self.client = _client(url, timeout, retries)
+
+    def __call__(self, request: Request) -> str:
+        import openai
+
+        try:
+            completion = self.client.chat.completions.create(
+                model=self.model, messages=[{"role": "user", "content": message_content(request)}],
+                temperature=0, max_tokens=self.max_tokens, seed=self.seed)
+        except openai.APITimeoutError:
+            raise PolicyError(f"{self.url} did not answer within the timeout ({self.client.timeout} s, "
+                              f"{self.client.max_retries} retries)") from None
+        except openai.APIConnectionError as err:
+            raise PolicyError(f"lost the connection to {self.url} ({err})") from None
+        except openai.APIStatusError as err:
+            raise PolicyError(f"{self.url} answered HTTP {err.status_code} "
+                              f"(after {self.client.max_retries} retries)") from None
+        if not completion.choices:
+            return ""
+        return completion.choices[0].message.content or ""
+
+    def close(self) -> None:
+        self.client.close()
+
+
+def make_policy(arg: str | None = None, model: str | None = None, timeout: float = 60.0, retries: int = 2,
+                seed: int | None = None, max_tokens: int = 256, **options) -> OpenAIChatPolicy:
+    url = _need_url(arg)
+    if timeout is None or timeout <= 0:
+        raise PolicyError(f"--timeout must be > 0 seconds (got {timeout})")
+    if retries is None or retries < 0:
+        raise PolicyError(f"--retries must be >= 0 (got {retries})")
+    if model is None:
+        models = served_models(url, timeout)
+        if not models:
+            raise PolicyError(f"the server at {url} lists no model; name one with --model")
+        model = models[0]
+    return OpenAIChatPolicy(url, model, timeout, retries, max_tokens, seed)
