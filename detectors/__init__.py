@@ -13,7 +13,7 @@ from .base import Detection, Detector
 from .drop import DropNoise
 from .exact import ExactDetector
 from .label import LabelNoise
-from .noise import NOISE_KINDS, NOISE_TARGETS, NoiseError, NoiseSpec, parse_noise
+from .noise import NOISE_KINDS, NOISE_TARGETS, NoiseError, NoiseSpec, check_level, parse_noise
 from .noisy import LocationNoise, NoisyDetector
 from .scale import ScaleNoise
 from .spurious import SpuriousNoise
@@ -21,4 +21,4 @@ from .vocabulary import Vocabulary
 
 __all__ = ["NOISE_KINDS", "NOISE_TARGETS", "Detection", "Detector", "DropNoise", "ExactDetector", "LabelNoise",
            "LocationNoise", "NoiseError", "NoiseSpec", "NoisyDetector", "ScaleNoise", "SpuriousNoise", "Vocabulary",
-           "parse_noise"]
+           "check_level", "parse_noise"]

@@ -206,8 +206,10 @@ app.command("export")(_export)
 
 # Closed-loop evaluation commands live with the evaluation package.
 from vimagen.evaluation.cli import eval_command as _eval  # noqa: E402
+from vimagen.evaluation.cli import sweep_command as _sweep  # noqa: E402
 
 app.command("eval")(_eval)
+app.command("sweep")(_sweep)
 
 
 def main() -> None:  # pragma: no cover

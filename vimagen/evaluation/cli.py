@@ -111,3 +111,74 @@ def eval_command(
     what = "was already complete" if run.already_complete else f"took {run.seconds:.1f} s"
     console.print(f"{len(run.rows)} episodes, {pf} parse failures, {budget} spent the step budget; this run {what}; "
                   f"wrote {out}/summary.json and summary.md", highlight=False)
+
+
+def sweep_command(
+    policy: str = typer.Option(..., "--policy", help=POLICY_HELP),
+    noise_kind: str = typer.Option("loc", help="The noise kind to vary: loc, scale, drop, spurious or label."),
+    levels: str = typer.Option("0,0.2,0.5,0.8", help="Comma list of levels (LiteVLP: 0.2, 0.5, 0.8)."),
+    partitions: str = typer.Option("L1,L2,L3", help=PARTITIONS_HELP),
+    episodes: int = typer.Option(20, help="Episodes per task, partition and level."),
+    tasks: str = typer.Option("all", help="Comma list of tasks (default: each partition's list)."),
+    format: str = typer.Option("d-inbc", "--format", help="Request format: d-inbc, inbc, litevlp-s, litevlp-m."),
+    out: Path = typer.Option(..., "--out", help="Output directory; the same command again resumes it."),
+    noise: str = typer.Option("", help="Fixed noise of other kinds added to every cell, e.g. drop=0.1."),
+    noise_on: str = typer.Option("prompt,observations", help="Which descriptions the noise degrades."),
+    model: str = typer.Option(None, help="openai: the served model's name (default: the server's first)."),
+    max_steps: int = typer.Option(8, help="At most this many actions per episode (LLaRA: 8)."),
+    on_parse_error: str = typer.Option("fail", help="fail or random (LLaRA's random action)."),
+    workers: int = typer.Option(min(2, os.cpu_count() or 1), help="Processes, each with its own policy and world."),
+    seed: int = typer.Option(0, help="Seed handed to the policy factory (for policies that sample)."),
+    timeout: float = typer.Option(60.0, help="openai: seconds per request before it is retried."),
+    retries: int = typer.Option(2, help="openai: retries of a failed request."),
+) -> None:
+    """Run the evaluation at every level of one noise kind: a success table (CSV, Markdown) and a plot."""
+    from vimagen.cli import console
+    from vimagen.evaluation.policies import PolicyError
+    from vimagen.evaluation.run import EvalConfig, EvalError
+    from vimagen.evaluation.sweep import parse_levels, run_sweep
+
+    from detectors import NoiseError, parse_noise
+
+    try:
+        grid = parse_levels(levels, noise_kind)
+        spec = parse_noise(noise, noise_on)
+        base = EvalConfig(policy, tuple(s.strip() for s in partitions.split(",") if s.strip()), episodes,
+                          _split(tasks), model, format, max_steps, on_parse_error, spec.text(), spec.on)
+    except (EvalError, NoiseError) as err:
+        _fail(str(err))
+
+    def cell(level: float) -> dict:
+        display = _Progress(f"{noise_kind}={level:g}")
+
+        def start(total, done):
+            display.start(total, done)
+
+        def unit(result):
+            display.unit(result)
+            if display.progress.finished:
+                display.stop()
+
+        return {"on_start": start, "on_unit": unit}
+
+    try:
+        result = run_sweep(out, base, noise_kind, grid, max(1, workers), _policy_options(model, seed, timeout, retries),
+                           on_cell=cell)
+    except (EvalError, PolicyError, NoiseError, ValueError) as err:
+        _fail(str(err))
+    except KeyboardInterrupt:
+        _fail(f"interrupted; finished cells and shards are kept in {out}: run the same command again to resume",
+              code=130)
+    from rich.table import Table
+
+    t = Table(title=f"{policy}: success % vs {noise_kind} noise (mean over tasks; drop vs level {grid[0]:g})")
+    t.add_column("partition")
+    for level in grid:
+        t.add_column(f"{noise_kind}={level:g}", justify="right")
+    first = result.summaries[grid[0]]
+    for p in first.partitions():
+        t.add_row(p, *(f"{result.summaries[lv].mean(p):.1f}"
+                       + ("" if lv == grid[0] else f" ({result.summaries[lv].mean(p) - first.mean(p):+.1f})")
+                       for lv in grid))
+    console.print(t)
+    console.print(f"wrote {out}/sweep.csv, sweep.md and sweep.png", highlight=False)
