@@ -62,6 +62,12 @@ def convert(
     export: str = typer.Option(
         None, "--export", help="Also write OUT/llara and/or OUT/internvl (comma list: llara, internvl)."
     ),
+    noise: str = typer.Option(
+        None, "--noise", help="Main formats: detector noise, e.g. loc=0.5,drop=0.1 (loc, scale, drop, spurious, label)."
+    ),
+    noise_on: str = typer.Option(
+        None, "--noise-on", help="Which descriptions --noise degrades: prompt, observations (default both)."
+    ),
 ) -> None:
     """Convert recorded episodes to a conversation dataset (Parquet shards with Features + meta.json)."""
     from vimagen.cli import console
@@ -73,7 +79,7 @@ def convert(
     t0 = time.perf_counter()
     try:
         targets = _exports(export)
-        options = ConvertOptions(format, answer, image_order, max_history, mix, seed)
+        options = ConvertOptions(format, answer, image_order, max_history, mix, seed, noise, noise_on)
         meta = convert_dataset(dataset, out, options, workers=max(1, workers))
     except ConvertError as err:
         _fail(str(err))

@@ -20,12 +20,13 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from detectors import ExactDetector
+from detectors import ExactDetector, NoiseError, parse_noise
 from vimagen import GENERATOR_VERSION
 from vimagen.recorder import temp_name
 
 from .auxiliary import AUX_SETS, aux_samples
 from .episodes import ConvertError, open_shard, read_episodes, shard_paths
+from .perception import Perception
 from .samples import ANSWER_MODES, IMAGE_ORDERS, MAIN_FORMATS, main_samples
 from .writer import SampleShardWriter
 
@@ -47,6 +48,9 @@ class ConvertOptions:
         mix: aux sets only: add the D-inBC samples and keep, per input shard, at most as many samples of each
             auxiliary set as there are D-inBC samples (LLaRA's 1:1 mix).
         seed: seeds the auxiliary questions' template draws and the mix's choice.
+        noise: main sets only: detector noise of the descriptions, e.g. "loc=0.5,drop=0.1" (detectors.noise);
+            draws seeded per (episode, image), so a noisy set is the same on every run.
+        noise_on: which descriptions the noise degrades: "prompt", "observations" or both (comma list).
     """
 
     format: str
@@ -55,6 +59,8 @@ class ConvertOptions:
     max_history: int | None = None
     mix: bool = False
     seed: int = 0
+    noise: str | None = None
+    noise_on: str | None = None
 
     def resolved(self) -> ConvertOptions:
         """Checked options with the format's defaults filled in. Raises ConvertError."""
@@ -80,7 +86,22 @@ class ConvertOptions:
             raise ConvertError("--mix applies to the auxiliary formats (aux-b, aux-d) only")
         if self.format in AUX_SETS and self.answer != "multi" and not self.mix:
             raise ConvertError("--answer applies to the main formats (and to --mix) only")
-        return ConvertOptions(self.format, self.answer, image_order, max_history, self.mix, self.seed)
+        noise, noise_on = None, None
+        if self.noise or self.noise_on:
+            if self.format not in MAIN_FORMATS:
+                raise ConvertError("--noise and --noise-on apply to the main formats (d-inbc, inbc, litevlp-s, "
+                                   "litevlp-m) only")
+            try:
+                spec = parse_noise(self.noise, self.noise_on)
+            except NoiseError as err:
+                raise ConvertError(str(err)) from None
+            noise, noise_on = spec.text() or None, ",".join(spec.on) if spec.active else None
+        return ConvertOptions(self.format, self.answer, image_order, max_history, self.mix, self.seed, noise,
+                              noise_on)
+
+    def perception(self) -> Perception:
+        """The detector of every description: exact boxes, with the options' noise."""
+        return Perception(ExactDetector(), parse_noise(self.noise, self.noise_on))
 
     def to_dict(self) -> dict:
         return {k: v for k, v in asdict(self).items() if v is not None}
@@ -113,7 +134,7 @@ def convert_shard(shard: Path, out: Path, options: ConvertOptions) -> dict[str, 
                     main_samples(
                         ep,
                         options.format,
-                        detector,
+                        options.perception(),
                         options.answer,
                         options.image_order or "collection",
                         options.max_history or 0,
