@@ -68,3 +68,11 @@ def episode_action_texts(episode: EpisodeRecord) -> list[str]:
 def anonymise(text: str) -> str:
     """History form of an action text: every "<p>...</p>" becomes the word "object"."""
     return _OBJECT_TEXT.sub("object", text)
+
+
+def written_action_text(pick: tuple[float, float], place: tuple[float, float], rotation: float,
+                        end_effector: str) -> str:
+    """The history text of an action given as image coordinates and clockwise degrees (an answer's own numbers,
+    so the history repeats what the policy wrote; the object is "object")."""
+    rot = 0 if end_effector == "spatula" else (int(rotation) if float(rotation).is_integer() else rotation)
+    return ACTION[end_effector].format(obj="object", x0=pick[0], y0=pick[1], rot=rot, x1=place[0], y1=place[1])

@@ -10,6 +10,7 @@ from __future__ import annotations
 WIDTH, HEIGHT = 256, 128
 X_BOUNDS = (0.25, 0.75)  # table x (rows), metres
 Y_BOUNDS = (-0.5, 0.5)  # table y (columns), metres
+PIXEL_EPSILON = 1e-6  # pixels; far below float32's resolution of a recorded position (about 1e-5 pixels)
 
 
 def position_to_subpixel(x: float, y: float) -> tuple[float, float]:
@@ -20,7 +21,9 @@ def position_to_subpixel(x: float, y: float) -> tuple[float, float]:
 def position_to_pixel(x: float, y: float) -> tuple[int, int]:
     """(column, row) of the table point (x, y) in the front view, truncated as LLaRA does."""
     col, row = position_to_subpixel(x, y)
-    return int(col), int(row)
+    # The epsilon makes the round trip pixel -> metres -> pixel exact (float error would truncate 0.999... to the
+    # pixel before), so an executed answer's history text repeats the answer's own numbers.
+    return int(col + PIXEL_EPSILON), int(row + PIXEL_EPSILON)
 
 
 def position_to_image(x: float, y: float) -> tuple[float, float]:

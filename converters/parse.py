@@ -91,7 +91,13 @@ def answer_actions(answer: str) -> list[Action]:
     return [s.to_action() for s in parse_answer(answer)]
 
 
+def first_step(answer: str) -> ParsedStep:
+    """The first step of an answer as written; later steps that do not read do not matter. Raises AnswerError
+    when the first step does not read."""
+    return parse_step(raw_steps(answer)[0])
+
+
 def first_action(answer: str) -> Action:
     """The first step of an answer, what a single-step policy (LLaRA's "s" mode) executes; later steps that do
     not read do not matter. Raises AnswerError when the first step does not read."""
-    return parse_step(raw_steps(answer)[0]).to_action()
+    return first_step(answer).to_action()

@@ -110,7 +110,7 @@ def eval_command(
     budget = sum(len(r.budget_spent) for r in summary.results)
     what = "was already complete" if run.already_complete else f"took {run.seconds:.1f} s"
     console.print(f"{len(run.rows)} episodes, {pf} parse failures, {budget} spent the step budget; this run {what}; "
-                  f"wrote {out}/summary.json and summary.md", highlight=False)
+                  f"wrote {out}/summary.json and summary.md", highlight=False, soft_wrap=True)
 
 
 def sweep_command(
@@ -181,4 +181,4 @@ def sweep_command(
                        + ("" if lv == grid[0] else f" ({result.summaries[lv].mean(p) - first.mean(p):+.1f})")
                        for lv in grid))
     console.print(t)
-    console.print(f"wrote {out}/sweep.csv, sweep.md and sweep.png", highlight=False)
+    console.print(f"wrote {out}/sweep.csv, sweep.md and sweep.png", highlight=False, soft_wrap=True)

@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from converters.actions import action_text
+from converters.actions import action_text, written_action_text
 from converters.episodes import AssetRecord, EpisodeRecord, ObjectName, View, decode_png
 from converters.geometry import X_BOUNDS, Y_BOUNDS
-from converters.parse import AnswerError, first_action
+from converters.parse import AnswerError, first_step
 from converters.perception import Perception
 from converters.samples import MAIN_FORMATS, Describer, step_request
 from detectors import ExactDetector, NoiseSpec
@@ -167,7 +167,10 @@ def evaluate_episode(world: World, task: str, partition: str, seed: int, policy:
         if not isinstance(answer, str):
             answer = "" if answer is None else str(answer)
         try:
-            action, error, fallback = first_action(answer), None, False
+            written = first_step(answer)
+            action, error, fallback = written.to_action(), None, False
+            # The history repeats the answer's own numbers, as the training history repeats the recorded answers.
+            text = written_action_text(written.pick, written.place, written.rotation, record.end_effector)
         except AnswerError as err:
             error = str(err)
             if options.on_parse_error == "fail":
@@ -175,8 +178,9 @@ def evaluate_episode(world: World, task: str, partition: str, seed: int, policy:
                 stop.append(f"parse failure at step {step + 1}: {error}")
                 return None
             action, fallback = random_action(task, partition, seed, step), True
+            text = action_text(action, None, record.end_effector)
         steps.append(StepRecord(request.id, answer, action, error, fallback, latency))
-        ep.acts.append(action_text(action, None, record.end_effector))
+        ep.acts.append(text)
         return action
 
     episode = run_episode(world, task, partition, seed, policy=act, max_steps=options.max_steps)
