@@ -62,7 +62,7 @@ def test_eval_records_are_a_dataset_that_show_draws(oracle_eval, tmp_path):
 
 def test_eval_resumes_and_refuses_other_options(oracle_eval):
     out, args, _ = oracle_eval
-    shard = sorted(out.glob("*.parquet"))[0]
+    shard = min(out.glob("*.parquet"))
     before = shard.stat().st_mtime_ns
     again = runner.invoke(app, args)
     assert again.exit_code == 0 and "already complete" in again.output

@@ -99,7 +99,7 @@ def test_perception_is_seeded_per_episode_and_image_and_shares_draws_across_leve
     assert boxes(low, 1, 0) != boxes(low, 1, 1) or boxes(low, 1, 0) != boxes(low, 2, 0)
     truth = [d.box for d in ExactDetector().detect(segm, [5, 7])]
     # one draw scaled by the level: the high level moves each box (about) four times as far
-    shift = lambda bs: np.array([[b[0] - t[0], b[1] - t[1]] for b, t in zip(bs, truth)], float)  # noqa: E731
+    shift = lambda bs: np.array([[b[0] - t[0], b[1] - t[1]] for b, t in zip(bs, truth)], float)
     lo, hi = shift(boxes(low, 1, 0)), shift(boxes(high, 1, 0))
     assert np.all(np.abs(hi - 4 * lo) <= 3)
     only_prompt = Perception(noise=parse_noise("loc=0.8", "prompt"))

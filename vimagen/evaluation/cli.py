@@ -133,12 +133,11 @@ def sweep_command(
     retries: int = typer.Option(2, help="openai: retries of a failed request."),
 ) -> None:
     """Run the evaluation at every level of one noise kind: a success table (CSV, Markdown) and a plot."""
+    from detectors import NoiseError, parse_noise
     from vimagen.cli import console
     from vimagen.evaluation.policies import PolicyError
     from vimagen.evaluation.run import EvalConfig, EvalError
     from vimagen.evaluation.sweep import parse_levels, run_sweep
-
-    from detectors import NoiseError, parse_noise
 
     try:
         grid = parse_levels(levels, noise_kind)
