@@ -1,0 +1,76 @@
+"""Closed-loop evaluation cost in render units per evaluated step, policy time excluded.
+
+    python benchmarks/eval.py [--policy oracle] [--partitions L1,L4] [--episodes 4] [--format d-inbc]
+                              [--render-unit ../shared/bench/render_unit.py]
+
+For each task: every episode's wall seconds (scene, requests built by the converters, parsing, physics, rendering,
+the evaluation record's row with its PNGs; the Parquet write is left out as it is done in bulk), less the seconds
+spent inside the policy, divided by the episode's steps; the median over the task's episodes, divided by the render
+unit (the median seconds of one 256x128 TinyRenderer frame), which is measured in this same run by the shared
+script. Prints a table and the median over all evaluated episodes (target: <= 10 render units per step).
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from generate import DEFAULT_UNIT, render_unit  # noqa: E402
+
+from detectors import parse_noise  # noqa: E402
+from vimagen.evaluation.loop import EvalOptions, evaluate_episode  # noqa: E402
+from vimagen.evaluation.policies import load_policy  # noqa: E402
+from vimagen.evaluation.records import eval_row  # noqa: E402
+from vimagen.sim.partitions import PARTITION_TASKS  # noqa: E402
+from vimagen.sim.tasks import TASKS  # noqa: E402
+from vimagen.sim.world import World  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--policy", default="oracle")
+    ap.add_argument("--partitions", default="L1,L4")
+    ap.add_argument("--episodes", type=int, default=4)
+    ap.add_argument("--format", default="d-inbc")
+    ap.add_argument("--noise", default="")
+    ap.add_argument("--render-unit", type=Path, default=DEFAULT_UNIT)
+    args = ap.parse_args()
+    policy = load_policy(args.policy)
+    options = EvalOptions(args.format, noise=parse_noise(args.noise))
+    units = [render_unit(args.render_unit)]
+    world = World()
+    rows, per_step = [], []
+    for partition in args.partitions.split(","):
+        for task in (t for t in PARTITION_TASKS[partition] if t in TASKS):
+            evaluate_episode(world, task, partition, 100_000, policy, options)  # warm the caches
+            costs, ok, steps, policy_s = [], 0, 0, 0.0
+            for k in range(args.episodes):
+                t0 = time.perf_counter()
+                result = evaluate_episode(world, task, partition, 200_000 + k, policy, options)
+                eval_row(result, {"policy": args.policy})
+                wall = time.perf_counter() - t0
+                n = max(len(result.steps), 1)
+                costs.append((wall - result.policy_seconds) / n)
+                ok += result.success
+                steps += len(result.steps)
+                policy_s += result.policy_seconds
+            per_step += costs
+            rows.append((task, partition, statistics.median(costs), ok, steps, policy_s))
+    units.append(render_unit(args.render_unit))
+    unit = statistics.median(units)
+    print(f"render unit: {unit * 1000:.2f} ms (median of {units})")
+    print(f"{'task':28s} {'part':4s} {'s/step':>8s} {'RU/step':>8s} {'success':>8s} {'steps':>6s} {'policy s':>9s}")
+    for task, partition, sec, ok, steps, policy_s in rows:
+        print(f"{task:28s} {partition:4s} {sec:8.4f} {sec / unit:8.1f} {ok:3d}/{args.episodes:<4d} {steps:6d} "
+              f"{policy_s:9.4f}")
+    median = statistics.median(per_step)
+    print(f"median over {len(per_step)} episodes: {median:.4f} s = {median / unit:.1f} render units per evaluated "
+          f"step (policy {args.policy}, format {args.format}, policy time excluded; target <= 10)")
+
+
+if __name__ == "__main__":
+    main()
