@@ -19,15 +19,15 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from generate import DEFAULT_UNIT, render_unit  # noqa: E402
+from generate import DEFAULT_UNIT, render_unit
 
-from detectors import parse_noise  # noqa: E402
-from vimagen.evaluation.loop import EvalOptions, evaluate_episode  # noqa: E402
-from vimagen.evaluation.policies import load_policy  # noqa: E402
-from vimagen.evaluation.records import eval_row  # noqa: E402
-from vimagen.sim.partitions import PARTITION_TASKS  # noqa: E402
-from vimagen.sim.tasks import TASKS  # noqa: E402
-from vimagen.sim.world import World  # noqa: E402
+from detectors import parse_noise
+from vimagen.evaluation.loop import EvalOptions, evaluate_episode
+from vimagen.evaluation.policies import load_policy
+from vimagen.evaluation.records import eval_row
+from vimagen.sim.partitions import PARTITION_TASKS
+from vimagen.sim.tasks import TASKS
+from vimagen.sim.world import World
 
 
 def main() -> None:
