@@ -47,6 +47,9 @@ def contact_sheet(row: dict) -> np.ndarray:
     """An RGB image of the episode `row` (as read by vimagen.dataset)."""
     width = 4 * 256 + 3 * _PAD
     lines = [f"{row['episode_id']}  success={row['success']}  actions={len(row['actions'])}"]
+    if row.get("policy"):  # an evaluated episode (vimagen eval): who acted and how it ended
+        lines.append(f"policy {row['policy']} ({row.get('format')}, noise {row.get('noise') or 'none'}): "
+                     f"{row.get('failure') or 'success'}"[:150])
     lines += textwrap.wrap(row["prompt"], 110)
     text = np.full((16 * len(lines) + 6, width, 3), 255, np.uint8)
     for i, line in enumerate(lines):

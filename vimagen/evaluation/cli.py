@@ -147,22 +147,28 @@ def sweep_command(
     except (EvalError, NoiseError) as err:
         _fail(str(err))
 
+    current: list[_Progress] = []  # one live display at a time: each cell stops the one before
+
+    def stop() -> None:
+        while current:
+            current.pop().stop()
+
     def cell(level: float) -> dict:
         display = _Progress(f"{noise_kind}={level:g}")
 
         def start(total, done):
+            stop()
+            current.append(display)
             display.start(total, done)
 
-        def unit(result):
-            display.unit(result)
-            if display.progress.finished:
-                display.stop()
-
-        return {"on_start": start, "on_unit": unit}
+        return {"on_start": start, "on_unit": display.unit}
 
     try:
-        result = run_sweep(out, base, noise_kind, grid, max(1, workers), _policy_options(model, seed, timeout, retries),
-                           on_cell=cell)
+        try:
+            result = run_sweep(out, base, noise_kind, grid, max(1, workers),
+                               _policy_options(model, seed, timeout, retries), on_cell=cell)
+        finally:
+            stop()
     except (EvalError, PolicyError, NoiseError, ValueError) as err:
         _fail(str(err))
     except KeyboardInterrupt:

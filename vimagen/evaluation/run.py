@@ -291,6 +291,10 @@ def run_eval(out: str | Path, config: EvalConfig, workers: int = 1, policy_optio
                     for future in futures:
                         future.cancel()
                     raise
+        if policy is not None and not todo:
+            close = getattr(policy, "close", None)
+            if close is not None:
+                close()
         run.seconds = time.perf_counter() - t0
         run.rows = read_rows(out, units)
         summary = summarise(run.rows, config)
