@@ -152,3 +152,20 @@ def test_bad_server_settings_are_one_line(server):
         from vimagen.evaluation.policies import check_policy
 
         check_policy(f"openai:{url(server)}", model="big")
+
+
+def test_images_go_where_their_tags_stood():
+    import numpy as np
+
+    from converters.scenes import Detections
+    from vimagen.evaluation.policies.base import Request
+    from vimagen.evaluation.policies.openai_chat import message_content
+
+    images = (np.zeros((128, 256, 3), np.uint8), np.full((128, 256, 3), 255, np.uint8))
+    request = Request("x_0", "litevlp-m", "rotate", "L1", 0, 0, "<task>Do it.</task>\nNow: <image1>\nthen <image0>\n",
+                      images, ("goal", "current"), Detections({}, {}))
+    parts = message_content(request)
+    assert [p["type"] for p in parts] == ["text", "image_url", "text", "image_url"]
+    assert parts[0]["text"] == "<task>Do it.</task>\nNow: " and parts[2]["text"] == "then "
+    second = base64.b64decode(parts[1]["image_url"]["url"].split(",", 1)[1])
+    assert second != base64.b64decode(parts[3]["image_url"]["url"].split(",", 1)[1])
