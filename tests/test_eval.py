@@ -8,7 +8,7 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from converters.episodes import read_episodes
+from converters.episodes import decode_png, read_episodes
 from converters.samples import main_samples
 from detectors import ExactDetector, parse_noise
 from vimagen.cli import app
@@ -97,6 +97,7 @@ def test_requests_are_the_training_samples(world, tmp_path, task, partition):
     assert [r.id for r in seen] == [s.id for s in samples]
     assert seen[0].image_roles == ("current",) and seen[0].images[0].shape == (128, 256, 3)
     assert seen[0].images[0].dtype == np.uint8
+    assert np.array_equal(seen[0].images[0], decode_png(samples[0].images[0].data))  # what training decodes
     first = []
     evaluate_episode(world, task, partition, 200_000, lambda r: first.append(r) or "", EvalOptions("litevlp-m"))
     assert first[0].human == litevlp[0].human

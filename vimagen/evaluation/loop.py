@@ -16,14 +16,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from converters.actions import action_text, written_action_text
-from converters.episodes import AssetRecord, EpisodeRecord, ObjectName, View, decode_png
+from converters.episodes import AssetRecord, EpisodeRecord, ObjectName, View
 from converters.geometry import X_BOUNDS, Y_BOUNDS
 from converters.parse import AnswerError, first_step
 from converters.perception import Perception
 from converters.samples import MAIN_FORMATS, Describer, step_request
 from detectors import ExactDetector, NoiseSpec
 from vimagen.evaluation.policies.base import OracleHint, Policy, Request
-from vimagen.recorder import encode_png
 from vimagen.records import IDENTITY, Action, Episode, yaw_quaternion
 from vimagen.rng import stable_hash
 from vimagen.sim.episode import EpisodeState, run_episode
@@ -104,12 +103,24 @@ def random_action(task: str, partition: str, seed: int, step: int) -> Action:
     return Action(pick, place, IDENTITY, yaw_quaternion(math.radians(-turn)))
 
 
-def _view(obs) -> View:
-    return View(encode_png(obs.rgb_front), encode_png(obs.segm_front))
+@dataclass
+class LiveView(View):
+    """A front view of the running episode: the arrays themselves. PNG is lossless, so they are exactly what a
+    recorded episode's bytes decode to; the loop skips the encode and decode (the record's row encodes them)."""
+
+    rgb_image: np.ndarray | None = None
+    segm_image: np.ndarray | None = None
+
+    def segm_array(self) -> np.ndarray:
+        return self.segm_image
+
+
+def _view(obs) -> LiveView:
+    return LiveView(None, None, obs.rgb_front, obs.segm_front)
 
 
 class LiveEpisode:
-    """The episode so far in the converters' record (front views as PNG, as recorded), grown step by step."""
+    """The episode so far in the converters' record (front views), grown step by step."""
 
     def __init__(self, state: EpisodeState, task: str, partition: str, seed: int, perception: Perception):
         from vimagen.records import episode_id
@@ -123,9 +134,13 @@ class LiveEpisode:
         self.exact = self.describer if not perception.noise.active else \
             Describer(self.record, Perception(ExactDetector()))
         self.acts: list[str] = []  # the text of every executed action (the request's history)
+        key = self.record.key
+        # An ImageRef names its image by LLaRA's file path; these are the arrays behind those paths.
+        self.images = {f"{key}/rgb_front/a_{a.name}.png": a.front.rgb_image for a in assets}
 
     def update(self, state: EpisodeState) -> EpisodeRecord:
         for obs in state.observations[len(self.record.frames):]:
+            self.images[f"{self.record.key}/rgb_front/{len(self.record.frames)}.jpg"] = obs.rgb_front
             self.record.frames.append(_view(obs))
         return self.record
 
@@ -150,7 +165,7 @@ def evaluate_episode(world: World, task: str, partition: str, seed: int, policy:
                              options.max_history, with_detections=True)
         hint = OracleHint(state.task.oracle(), ep.exact.detections(step)) if uses_oracle else None
         request = Request(f"{record.key}_{step}", options.format, task, partition, seed, step, built.human,
-                          tuple(decode_png(image.data) for image in built.images),
+                          tuple(ep.images[image.path] for image in built.images),
                           tuple(image.role for image in built.images), built.detections, record.end_effector, hint,
                           tuple(a.name for a in record.assets if a.type == "scene"))
         t0 = time.perf_counter()
