@@ -5,7 +5,7 @@
 
 For each task: every episode's wall seconds (scene, requests built by the converters, parsing, physics, rendering,
 the evaluation record's row with its PNGs; the Parquet write is left out as it is done in bulk), less the seconds
-spent inside the policy, divided by the episode's steps; the median over the task's episodes, divided by the render
+spent inside the policy (for the oracle policies that includes the oracle's planning the loop does for them), divided by the episode's steps; the median over the task's episodes, divided by the render
 unit (the median seconds of one 256x128 TinyRenderer frame), which is measured in this same run by the shared
 script. Prints a table and the median over all evaluated episodes (target: <= 10 render units per step).
 """

@@ -63,7 +63,8 @@ class EvalOptions:
 
 @dataclass
 class StepRecord:
-    """One step: the request's id, the answer, the action executed (None when none was) and what it cost."""
+    """One step: the request's id, the answer, the action executed (None when none was) and what it cost
+    (`latency_s`: the policy's call, plus, for the reference policies, the oracle's planning done for them)."""
 
     request_id: str
     answer: str
@@ -163,12 +164,12 @@ def evaluate_episode(world: World, task: str, partition: str, seed: int, policy:
         step = len(state.actions)
         built = step_request(record, options.format, step, ep.acts, ep.describer, options.image_order,
                              options.max_history, with_detections=True)
+        t0 = time.perf_counter()  # the oracle's planning is the reference policies' own thinking: policy time
         hint = OracleHint(state.task.oracle(), ep.exact.detections(step)) if uses_oracle else None
         request = Request(f"{record.key}_{step}", options.format, task, partition, seed, step, built.human,
                           tuple(ep.images[image.path] for image in built.images),
                           tuple(image.role for image in built.images), built.detections, record.end_effector, hint,
                           tuple(a.name for a in record.assets if a.type == "scene"))
-        t0 = time.perf_counter()
         try:
             answer = policy(request)
         except Exception as err:  # noqa: BLE001 - a policy's own failure ends this episode, recorded, and the run goes on
