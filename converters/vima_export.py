@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vimagen.sim.world import FIRST_OBJECT_ID, TABLE_ID
+
 from .episodes import ConvertError, decode_png, read_episodes, shard_paths
 from .export import image_file_bytes, write_file
 
@@ -76,7 +78,8 @@ def episode_files(row: dict, end_effector: str, ee_index: int) -> dict[str, byte
         "modalities": ["rgb", "segm"],
         "seed": int(row["seed"]),
         "action_bounds": {k: v.copy() for k, v in ACTION_BOUNDS.items()},
-        "robot_components": [],  # no arm is simulated
+        # no arm is simulated, but its bodies' ids are held as in VIMA (UR5, then the end effector's bodies)
+        "robot_components": list(range(TABLE_ID + 1, FIRST_OBJECT_ID[end_effector])),
         "obj_id_to_info": {
             int(o["obj_id"]): {"obj_name": o["shape"], "texture_name": o["texture"]} for o in row["objects"]
         },

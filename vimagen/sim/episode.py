@@ -37,7 +37,7 @@ def check_task(task: str, partition: str = "train") -> str:
 
 
 def make_task(world: World, task: str, partition: str, seed: int) -> Task:
-    world.reset()
+    world.reset(TASKS[task].end_effector)
     return TASKS[task](world, episode_rng(task, partition, seed), pools(partition))
 
 

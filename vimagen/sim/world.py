@@ -27,10 +27,18 @@ WORKSPACE_CENTRE = (0.5, 0.0)
 TIME_STEP = 1.0 / 240.0
 PLANE_ID, TABLE_ID = 0, 1  # body ids after reset, also their segmentation values
 NO_OBJECT = 255  # segmentation value of pixels showing nothing (object assets' background)
+# VIMA loads its UR5 (id 2) and the end effector's bodies (suction base and head, or the spatula) before the task's
+# objects, so those start at id 5 (suction) or 4 (spatula). We hold the same ids with empty bodies: no collision,
+# no visual, so they cost nothing and show nowhere, but every object id (and segmentation value) is VIMA's.
+ROBOT_BODIES = {"suction": 3, "spatula": 2}
+FIRST_OBJECT_ID = {ee: TABLE_ID + 1 + n for ee, n in ROBOT_BODIES.items()}
 
 _TABLE_RGBA = (0.2, 0.2, 0.2, 1.0)
-_LIGHT = dict(lightDirection=(1.0, 0.4, 2.0), lightAmbientCoeff=0.6, lightDiffuseCoeff=0.45,
-              lightSpecularCoeff=0.05, shadow=0)
+# VIMA's plane has only a collision box, which TinyRenderer draws in its default white: the floor beyond the table
+# shows light grey (239 under the default light) with segmentation id 0.
+_PLANE_RGBA = (1.0, 1.0, 1.0, 1.0)
+# Lighting: VIMA passes no light arguments, so TinyRenderer's defaults light its images. We pass none either, and
+# never may: a client keeps the last light arguments any call gave it.
 
 
 @dataclass
@@ -53,7 +61,11 @@ class World:
         self.reset()
 
     # ---------------------------------------------------------------- scene
-    def reset(self) -> None:
+    def reset(self, end_effector: str = "suction") -> None:
+        """Empty the scene: plane, table and the robot's (empty) bodies, so objects get VIMA's ids from
+        ``FIRST_OBJECT_ID[end_effector]`` on."""
+        if end_effector not in ROBOT_BODIES:
+            raise ValueError(f"unknown end effector {end_effector!r}; expected one of {tuple(ROBOT_BODIES)}")
         bc = self.bc
         bc.resetSimulation()
         bc.setGravity(0, 0, -9.8)
@@ -61,10 +73,9 @@ class World:
         bc.setPhysicsEngineParameter(numSolverIterations=20, deterministicOverlappingPairs=1)
         self.bodies.clear()
         self._textures.clear()
-        # As in VIMA the plane has no visual: beyond the workspace the images show white (segmentation 255).
         plane = bc.createMultiBody(
             0, bc.createCollisionShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01)),
-            bc.createVisualShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01), rgbaColor=(1, 1, 1, 0)), (0, 0, -0.0115))
+            bc.createVisualShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01), rgbaColor=_PLANE_RGBA), (0, 0, -0.0115))
         half = ((X_BOUNDS[1] - X_BOUNDS[0]) / 2, (Y_BOUNDS[1] - Y_BOUNDS[0]) / 2, 0.0005)
         table = bc.createMultiBody(
             0, bc.createCollisionShape(p.GEOM_BOX, halfExtents=half),
@@ -73,6 +84,9 @@ class World:
         assert (plane, table) == (PLANE_ID, TABLE_ID)
         for body in (plane, table):
             bc.changeDynamics(body, -1, lateralFriction=0.6, restitution=0.0)
+        for _ in range(ROBOT_BODIES[end_effector]):
+            bc.createMultiBody(0, -1, -1, (0, 0, 0))
+        self.end_effector = end_effector
 
     def _texture(self, name: str) -> int:
         if name not in self._textures:
@@ -267,7 +281,7 @@ def _connect() -> BulletClient:
 
 def _render(bc: BulletClient, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     _, _, rgba, _, seg = bc.getCameraImage(WIDTH, HEIGHT, camera.view_matrix, camera.projection_matrix,
-                                           renderer=p.ER_TINY_RENDERER, **_LIGHT)
+                                           renderer=p.ER_TINY_RENDERER)
     rgb = np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(HEIGHT, WIDTH, 4)[:, :, :3])
     seg = np.asarray(seg, dtype=np.int32).reshape(HEIGHT, WIDTH)
     segm = np.where(seg < 0, NO_OBJECT, seg & ((1 << 24) - 1)).astype(np.uint8)
