@@ -386,11 +386,10 @@ def test_textured_shape_renders(assets, client, tmp_path):
     colours = rgb[mask].astype(int)
     redness = colours[:, 0] - colours[:, 1]
     assert (redness > 80).mean() > 0.2 and (redness < 60).mean() > 0.2, "both checker colours visible"
-    # the letter reads upright: its apex (top of the image) is narrower than its feet
-    rows = np.flatnonzero(mask.any(axis=1))
-    top_width = mask[rows[0] + 3].sum()
-    bottom_width = mask[rows[-1] - 3].sum()
-    assert top_width < bottom_width
+    # as VIMA's mesh at yaw 0 the letter lies on its right side: its apex (right of the image) is narrower than
+    # its feet
+    cols = np.flatnonzero(mask.any(axis=0))
+    assert mask[:, cols[-1] - 3].sum() < mask[:, cols[0] + 3].sum()
 
 
 def test_grid_of_all_shapes(assets, client, tmp_path):

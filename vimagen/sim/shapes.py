@@ -208,14 +208,14 @@ def _letter_a():
 
 
 def _letter_e():
-    w, s = 0.7, _STROKE
-    parts = [_rect(0, 0, s, 1), _rect(s, 1 - s, w, 1), _rect(s, 0.5 - s / 2, 0.9 * w, 0.5 + s / 2),
+    w, s = 0.56, _STROKE  # VIMA's E is narrow: 0.56 of its height
+    parts = [_rect(0, 0, s, 1), _rect(s, 1 - s, w, 1), _rect(s, 0.5 - s / 2, 0.96 * w, 0.5 + s / 2),
              _rect(s, 0, w, s)]
     return parts, parts
 
 
 def _letter_g():
-    w, s, c = 0.85, _STROKE, _CHAMFER
+    w, s, c = 0.85, 0.175, 0.15  # VIMA's G is round: thin strokes, wide cuts at the corners
     bar_top = 0.5  # the inward spur's top; the gap of the G opens above it
     parts = [
         _corner(0, 1 - s, s, -1, 1, c), _rect(s, 1 - s, w, 1),  # top-left corner, top bar
@@ -228,16 +228,16 @@ def _letter_g():
 
 
 def _letter_m():
-    w, s = 1.0, _STROKE
+    w, s = 1.0, 0.23
     cx = w / 2
-    vm_top, d = 0.45, 0.38  # where the diagonals meet on the centre line; their vertical thickness
+    vm_top, d = 0.45, 0.42  # where the diagonals meet on the centre line; their vertical thickness
     diag = _poly((s, 1), (s, 1 - d), (cx, vm_top - d), (cx, vm_top))
     parts = [_rect(0, 0, s, 1), _rect(w - s, 0, w, 1), diag, _mirror_u(diag, cx)]
     return parts, parts
 
 
 def _letter_r():
-    w, s, c = 0.8, _STROKE, _CHAMFER
+    w, s, c = 0.74, 0.17, _CHAMFER
     vb = 0.42  # bottom of the bowl
     parts = [
         _rect(0, 0, s, 1),  # stem
@@ -250,13 +250,13 @@ def _letter_r():
 
 
 def _letter_t():
-    w, s = 0.85, _STROKE
+    w, s = 1.0, 0.3  # VIMA's T is square with thick strokes
     parts = [_rect(0, 1 - s, w, 1), _rect(w / 2 - s / 2, 0, w / 2 + s / 2, 1 - s)]
     return parts, parts
 
 
 def _letter_v():
-    w, hw, bottom = 0.9, 0.22, 0.2
+    w, hw, bottom = 0.9, 0.2, 0.2
     cx = w / 2
 
     def outer(v):  # left edge of the left arm, from (0, 1) down to the flat bottom
@@ -284,7 +284,9 @@ def _diamond():
 
 
 def _triangle():
-    parts = [_regular(3, 1.0, math.pi / 2)]  # equilateral, pointing up
+    # Equilateral, pointing up, so that it really has the 120 degree symmetry VIMA declares (VIMA's mesh is an
+    # isosceles triangle as tall as wide; ours has its area)
+    parts = [_regular(3, 1.0, math.pi / 2)]
     return parts, parts
 
 
@@ -301,20 +303,34 @@ def _pentagon():
 def _star():
     """Five points: a centre pentagon and one triangle per point (an exact convex partition)."""
     outer = _regular(5, 1.0, math.pi / 2)
-    inner = _regular(5, 0.45, math.pi / 2 + math.pi / 5)  # inner corners between the points
+    inner = _regular(5, 0.51, math.pi / 2 + math.pi / 5)  # inner corners between the points
     parts = [inner] + [_poly(inner[i], inner[i - 1], outer[i]) for i in range(5)]
     return parts, parts
 
 
+def _clip(poly: np.ndarray, a: float, b: float, c: float) -> np.ndarray:
+    """The part of a convex CCW polygon where a u + b v <= c (Sutherland-Hodgman, one edge)."""
+    out = []
+    for p, q in zip(poly, np.roll(poly, -1, axis=0)):
+        fp, fq = a * p[0] + b * p[1] - c, a * q[0] + b * q[1] - c
+        if fp <= 0:
+            out.append(p)
+        if fp * fq < 0:
+            out.append(p + fp / (fp - fq) * (q - p))
+    return np.array(out)
+
+
 def _flower():
-    """A square centre with four round petals, each a circle segment standing on one side of the square."""
-    a, rp = 0.3, 0.42  # centre half-width, petal radius
-    d = a + math.sqrt(rp * rp - a * a)  # petal circle centre, chosen so its chord is exactly one square side
-    half = math.atan2(a, a - d)  # angle of the chord ends seen from the petal centre
-    arc = _arc((d, 0.0), rp, -half, half, 24)
-    petal = np.vstack([[(a, -a)], arc[1:-1], [(a, a)]])  # exact chord ends, shared with the centre square
-    square = _rect(-a, -a, a, a)
-    parts = [square] + [_rot90(petal, k) for k in range(4)]
+    """Four round petals that overlap at the corners (as VIMA's, which fills 64 % of its box) around a square.
+
+    Each petal is a disc through the centre cut to its quarter wedge (|v| <= u for the +u petal) beyond the square,
+    so the pieces are convex and meet along the diagonals, where the outline has its notches."""
+    a, r = 0.3, 0.52  # centre half-width; petal radius, the disc centred r from the centre
+    disc = _regular(96, r, 0.0) + (r, 0.0)
+    petal = _clip(_clip(_clip(disc, -1, 0, -a), -1, 1, 0), -1, -1, 0)
+    petal[np.argmin(np.abs(petal - (a, -a)).sum(axis=1))] = (a, -a)  # exact corners, shared with the square
+    petal[np.argmin(np.abs(petal - (a, a)).sum(axis=1))] = (a, a)
+    parts = [_rect(-a, -a, a, a)] + [_rot90(petal, k) for k in range(4)]
     return parts, parts
 
 
@@ -372,20 +388,26 @@ _DRAGGED: dict[str, tuple[Callable, float, float]] = {
     "letter G": (_letter_g, 1.8, 19),
     "letter M": (_letter_m, 1.7, 19),
     "letter R": (_letter_r, 1.8, 19),
-    "letter T": (_letter_t, 1.8, 19),
+    "letter T": (_letter_t, 1.8, 20),
     "letter V": (_letter_v, 1.8, 19),
     "cross": (_cross, 1.6, 20),
     "diamond": (_diamond, 1.6, 25),  # 25 x 20 units
-    "triangle": (_triangle, 1.6, 20),
+    "triangle": (_triangle, 1.6, 21.49),  # side 21.49 units: the 200 units^2 of VIMA's
     "flower": (_flower, 1.8, 20),
     "heart": (_heart, 1.8, 20),
     "hexagon": (_hexagon, 1.8, 20),  # VIMA's size range spans k = 1.6-1.8; its mesh is scaled by 1.8
-    "pentagon": (_pentagon, 1.8, 20),
+    "pentagon": (_pentagon, 1.8, 19.02),  # circumradius 10 units
     "L-shaped block": (_l_block, 1.6, 20),
     "ring": (_ring, 1.6, 20),
     "round": (_round, 1.6, 20),
     "star": (_star, 1.8, 20),
 }
+
+# Quarter turns (counter-clockwise seen from above) from our upright drawing to the way VIMA's mesh lies at yaw 0:
+# its letters lie on their right side (the T on its head), its triangle and pentagon point to -y, its star to +x.
+# VIMA shows object prompt assets turned +90 degrees, which stands most letters upright again.
+_TURNS = {**{f"letter {c}": 3 for c in "AEGMRV"}, "letter T": 2, "triangle": 1, "pentagon": 1, "star": 2,
+          "heart": 3, "L-shaped block": 3}
 
 # name: (footprint x, footprint y, height, mass). VIMA's block and shorter block weigh 0.01 kg, its small
 # block 0.001 kg: we give the two blocks the dragged objects' 0.1 kg (they are picked and stacked like them)
@@ -410,7 +432,8 @@ def _outline(name: str) -> _Outline:
 
 
 def _place_outline(outline: _Outline, name: str) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Scale to the footprint, put the area centroid at the origin, turn (u, v) into world (-v, u)."""
+    """Scale to the footprint, put the area centroid at the origin, turn (u, v) into world (-v, u), then turn
+    the shape as VIMA's mesh lies (exact quarter turns, so shared edges stay bit-equal)."""
     pts = np.vstack(outline.visual)
     extent = pts.max(axis=0) - pts.min(axis=0)
     if name in _BOXES:  # boxes: scale each axis (world x = -v, y = u)
@@ -422,7 +445,7 @@ def _place_outline(outline: _Outline, name: str) -> tuple[list[np.ndarray], list
 
     def place(poly):
         q = poly * scale - centroid
-        return np.stack([-q[:, 1], q[:, 0]], axis=1)
+        return _rot90(np.stack([-q[:, 1], q[:, 0]], axis=1), _TURNS.get(name, 0))
 
     return [place(p) for p in outline.visual], [place(p) for p in outline.collision]
 

@@ -33,6 +33,8 @@ NO_OBJECT = 255  # segmentation value of pixels showing nothing (object assets' 
 ROBOT_BODIES = {"suction": 3, "spatula": 2}
 FIRST_OBJECT_ID = {ee: TABLE_ID + 1 + n for ee, n in ROBOT_BODIES.items()}
 
+ASSET_YAW = math.pi / 2  # object prompt assets show the object turned this far from its yaw-0 pose
+
 _TABLE_RGBA = (0.2, 0.2, 0.2, 1.0)
 # VIMA's plane has only a collision box, which TinyRenderer draws in its default white: the floor beyond the table
 # shows light grey (239 under the default light) with segmentation id 0.
@@ -235,7 +237,9 @@ class World:
 
     def render_object_asset(self, info: ObjectInfo, display_scale: float = 1.0, texture: str | None = None,
                             scale: tuple[float, float, float] | None = None) -> Observation:
-        """The object alone, centred in the workspace at yaw 0, on white, seen by both cameras.
+        """The object alone on white, seen by both cameras, as VIMA draws it: at the workspace centre, turned +90
+        degrees from its yaw-0 pose, its mesh origin at the table's height (VIMA loads it at z = 0: kit shapes have
+        their origin on their bottom face, boxes and bases at their centre).
 
         `display_scale` enlarges it in the picture (tiny objects such as the sweeps' small blocks); `texture` and
         `scale` show it in another texture (e.g. the neutral grey) or size than its own."""
@@ -261,8 +265,9 @@ class World:
         st.resetSimulation()
         asset = shapes.shape_asset(shape)
         vis = st.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=scale3)
-        height = asset.spec.size[2] * scale3[2]
-        body = st.createMultiBody(0, -1, vis, (WORKSPACE_CENTRE[0], WORKSPACE_CENTRE[1], height / 2))
+        z = asset.spec.size[2] * scale3[2] / 2 if asset.spec.category == "dragged" else 0.0
+        body = st.createMultiBody(0, -1, vis, (WORKSPACE_CENTRE[0], WORKSPACE_CENTRE[1], z),
+                                  yaw_quaternion(ASSET_YAW))
         st.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1),
                              textureUniqueId=st.loadTexture(str(textures.texture_path(texture))))
         return tuple(_LoneView.crop(*_render(st, cam), body) for cam in (CAMERAS["front"], CAMERAS["top"]))

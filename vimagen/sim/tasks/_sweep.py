@@ -17,7 +17,7 @@ from vimagen.sim.tasks.base import SceneError, Task
 from vimagen.sim.world import X_BOUNDS, Y_BOUNDS
 
 DET_COUNT = {"any": 1, "one": 1, "two": 2, "three": 3}
-SWEPT_SCALE_IN_PROMPT = 4.0  # a 3 cm block is a few pixels wide; its prompt image shows it enlarged
+SWEPT_SCALE_IN_PROMPT = 7.0  # a 3 cm block is a few pixels wide; VIMA's prompt image shows it 7 times larger
 BORN_CORNERS = ((0.57, -0.22), (0.58, 0.03))  # the two squares the block piles are scattered over
 FLAT = 0.002  # height of the flat rectangle and line (m)
 RECTANGLE_SIZE = 0.2  # centre-line square of the three-sided rectangle at scale 1
