@@ -415,3 +415,29 @@ def test_grid_of_all_shapes(assets, client, tmp_path):
         grid[r * tile:(r + 1) * tile, c * tile:(c + 1) * tile] = img
     cv2.imwrite(str(GRID_PATH), grid)
     assert GRID_PATH.exists()
+
+
+def _top_cap_uv(asset: ShapeAsset) -> tuple[np.ndarray, np.ndarray]:
+    """World xy and texture uv of the top cap's corners."""
+    obj = parse_obj(asset.visual_path)
+    top = asset.spec.size[2] / 2 - 1e-6
+    corners = {c for f in obj["f"] if all(obj["v"][c[0]][2] > top for c in f) for c in f}
+    return (np.array([obj["v"][v][:2] for v, _, _ in corners]), np.array([obj["vt"][t] for _, t, _ in corners]))
+
+
+@pytest.mark.parametrize("name", [n for n, s in SHAPES.items() if s.category == "dragged" and "block" not in n])
+def test_kit_shapes_show_a_third_of_the_texture_like_vimas(assets, name):
+    """VIMA's kit meshes show about a third of the image across the shape (15-60 % of the image along each texture
+    axis), one planar projection over the whole top: uv is an affine function of xy."""
+    xy, uv = _top_cap_uv(assets[name])
+    fit, *_ = np.linalg.lstsq(np.c_[xy, np.ones(len(xy))], uv, rcond=None)
+    assert np.abs(np.c_[xy, np.ones(len(xy))] @ fit - uv).max() < 0.01, "one planar projection (edges kept inside)"
+    span = uv.max(axis=0) - uv.min(axis=0)
+    assert ((0.15 < span) & (span < 0.6)).all(), span
+
+
+def test_block_top_shows_the_image_corner_as_tinyrenderer_boxes(assets):
+    xy, uv = _top_cap_uv(assets["block"])
+    assert uv[:, 0].min() == pytest.approx(0.75) and uv[:, 0].max() == pytest.approx(1.0)
+    assert uv[:, 1].min() == pytest.approx(0.0) and uv[:, 1].max() == pytest.approx(0.25)
+    assert uv[np.argmax(xy[:, 0]), 0] == pytest.approx(1.0), "u grows along +x"

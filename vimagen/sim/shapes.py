@@ -14,10 +14,12 @@ Frames and conventions (at scale 1):
   L-block's 14 mm in x and in y, a heart's 10 mm, a letter's up to 7 mm).
 - Bases and sweep parts are fixed (mass 0): their origin is the centre of what they receive (the pan's dish,
   the centre line square of the three-sided rectangle), not their bounding-box centre.
-- Flat outlines are drawn in a 2D frame with u = right and v = up, which maps to world y = u and x = -v: the
-  top camera shows +y to the right and +x downward, so letters read upright there. Caps are textured with that
-  same planar (u, v), normalised over the bounding box, so textures also stand upright in the top view; walls
-  take (perimeter fraction, height fraction).
+- Flat outlines are drawn upright in a 2D frame with u = right and v = up, which maps to world y = u and x = -v
+  (the top camera shows +y to the right and +x downward), then turned the way VIMA's mesh of that shape lies at
+  yaw 0 (its letters lie on their right side; VIMA's prompt assets turn them +90 degrees, upright again).
+- Texture coordinates put the image where VIMA's meshes put it (see "texture coordinates" below): kit shapes
+  show about a third of the image, turned and placed as on VIMA's mesh; box-like pieces show TinyRenderer's
+  box mapping, one corner quarter of the image per face.
 
 Sizes are what VIMA-Bench renders, not the larger size_range of its object encyclopedia, which it only uses to
 reserve room when placing objects (kept here as ``VIMA_NOMINAL_SIZE``): a dragged shape of VIMA scale factor k
@@ -42,7 +44,7 @@ import numpy as np
 
 from vimagen.cache import asset_dir
 
-ASSET_VERSION = 1
+ASSET_VERSION = 2
 
 NO_SYMMETRY = 2 * math.pi
 # Round things look the same at every yaw. A small positive period (1 degree) keeps "yaw modulo symmetry"
@@ -450,6 +452,87 @@ def _place_outline(outline: _Outline, name: str) -> tuple[list[np.ndarray], list
     return [place(p) for p in outline.visual], [place(p) for p in outline.collision]
 
 
+# ============================================================================ texture coordinates
+#
+# Where the texture image lands on each shape, as on VIMA's meshes (read from their texture coordinates), so a
+# pattern shows at the same scale, turn and place on our shape as on VIMA's. Two kinds:
+# - kit shapes (the dragged ones) and VIMA's meshed bases: one planar projection over the whole top, the image
+#   repeating every `period` metres, its u axis turned to `angle` (degrees from world +x at yaw 0; v is u turned
+#   +90 degrees), (u, v) = `centre_uv` at the centre of the shape's box. A kit shape shows about a third of the
+#   image across; walls continue the image along the perimeter and up the height.
+# - boxes (VIMA's blocks, and the bars of its container, square, three-sided rectangle and line are URDF boxes):
+#   TinyRenderer gives each box face one corner quarter of the image; every box-like piece here does the same.
+
+
+@dataclass(frozen=True)
+class _Planar:
+    angle: float  # degrees
+    period_u: float  # metres
+    period_v: float
+    centre_uv: tuple[float, float]
+
+    def cap(self, xy: np.ndarray, centre: np.ndarray) -> np.ndarray:
+        a = math.radians(self.angle)
+        d = xy - centre
+        along_u = d @ np.array([math.cos(a), math.sin(a)])
+        along_v = d @ np.array([-math.sin(a), math.cos(a)])
+        uv = np.stack([self.centre_uv[0] + along_u / self.period_u, self.centre_uv[1] + along_v / self.period_v],
+                      axis=1)
+        return np.clip(uv, 0.0, 1.0)  # VIMA's caps lie inside the image; rounding must not wrap them
+
+    def wall(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """One wall face: `s` metres along it, `z` metres up. Like VIMA's, each wall is its own patch of the image
+        at the cap's scale, kept inside the image."""
+        u, v = s / self.period_u, z / self.period_v
+        u0 = np.clip(self.centre_uv[0] - (u.max() + u.min()) / 2, -u.min(), 1 - u.max())
+        v0 = np.clip(self.centre_uv[1] - (v.max() + v.min()) / 2, -v.min(), 1 - v.max())
+        return np.stack([u + u0, v + v0], axis=1)
+
+
+class _BoxFaces:
+    """TinyRenderer's box: the top shows the image's columns 3/4-1 along +x and rows 3/4-1 along +y (texture v
+    0.25-0; v counts up from the image's bottom row); a side shows columns 0-1/4 from its top edge down and rows
+    1/2-3/4 along its length."""
+
+    @staticmethod
+    def cap(xy: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        t = (xy - lo) / (hi - lo)
+        return np.stack([0.75 + 0.25 * t[:, 0], 0.25 * (1 - t[:, 1])], axis=1)
+
+    @staticmethod
+    def wall(s_frac: np.ndarray, z_frac: np.ndarray) -> np.ndarray:
+        return np.stack([0.25 * (1 - z_frac), 0.5 - 0.25 * s_frac], axis=1)
+
+
+# Kit shapes: (angle, period along u and along v in VIMA mesh units, (u, v) at the box centre). A mesh unit is
+# 0.003 k m for a shape of VIMA scale factor k (0.0054 m for k = 1.8).
+_KIT_TEXTURE: dict[str, tuple[float, float, float, tuple[float, float]]] = {
+    "letter A": (180, 52.5, 52.5, (0.54, 0.54)), "letter E": (180, 54.2, 54.2, (0.29, 0.54)),
+    "letter G": (0, 59.4, 59.4, (0.38, 0.16)), "letter M": (180, 60.0, 60.0, (0.45, 0.49)),
+    "letter R": (180, 57.8, 57.8, (0.44, 0.16)), "letter T": (-90, 60.0, 60.0, (0.17, 0.5)),
+    "letter V": (180, 51.5, 51.5, (0.15, 0.57)), "cross": (-90, 60.0, 60.0, (0.17, 0.17)),
+    "diamond": (-129, 47.6, 47.6, (0.84, 0.61)), "triangle": (-153, 55.8, 55.8, (0.56, 0.64)),
+    "flower": (-45, 45.4, 45.4, (0.19, 0.56)), "heart": (90, 78.8, 34.3, (0.46, 0.28)),
+    "hexagon": (-120, 40.0, 40.0, (0.72, 0.75)), "pentagon": (-126, 58.9, 58.9, (0.49, 0.17)),
+    "L-shaped block": (90, 60.0, 60.0, (0.17, 0.5)), "ring": (-76, 60.0, 60.0, (0.17, 0.5)),
+    "round": (-76, 48.2, 48.2, (0.21, 0.62)), "star": (-36, 47.1, 47.1, (0.67, 0.23)),
+}
+# VIMA's meshed bases, in metres: the frame shows 0.28 of the image across, the pallet about 0.4.
+_BASE_TEXTURE: dict[str, _Planar] = {
+    "frame": _Planar(180, 0.643, 0.643, (0.14, 0.14)),
+    "pallet": _Planar(180, 0.537, 0.407, (0.41, 0.21)),
+    "bowl": _Planar(180, 0.4, 0.4, (0.5, 0.5)),
+    "pan": _Planar(180, 0.48, 0.48, (0.5, 0.5)),
+}
+_BOX_PIECES = ("container", "square", "three-sided rectangle", "line")
+
+
+def _kit_texture(name: str) -> _Planar:
+    angle, pu, pv, centre = _KIT_TEXTURE[name]
+    unit = _KIT_UNIT_XY * _DRAGGED[name][1]
+    return _Planar(angle, pu * unit, pv * unit, centre)
+
+
 # ============================================================================ extrusion
 
 
@@ -528,39 +611,41 @@ def _loops(edges: list[tuple]) -> list[list[tuple]]:
     return loops
 
 
-def _cap_uv(pts: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Planar texture coordinates in the outline frame: u along world +y, v along world -x, both in [0, 1]."""
-    return np.stack([(pts[:, 1] - lo[1]) / (hi[1] - lo[1]), (hi[0] - pts[:, 0]) / (hi[0] - lo[0])], axis=1)
+def _extrude(parts: list[np.ndarray], height: float, texture: _Planar | None) -> list[tuple]:
+    """Visual triangles of a flat shape: top and bottom caps (a fan per convex part) and the side walls.
 
-
-def _extrude(parts: list[np.ndarray], height: float) -> list[tuple]:
-    """Visual triangles of a flat shape: top and bottom caps (a fan per convex part) and the side walls."""
+    `texture` places the image as on VIMA's kit mesh; None: as on a box (the blocks)."""
     refined, outline = _refine(parts)
     lo, hi = np.vstack(parts).min(axis=0), np.vstack(parts).max(axis=0)
+    centre = (lo + hi) / 2
+
+    def cap_uv(pts):
+        return _BoxFaces.cap(pts, lo, hi) if texture is None else texture.cap(pts, centre)
+
     z0, z1 = -height / 2, height / 2
     tris = []
     up, down = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -1.0])
     for poly in refined:
         # A fan from the centre (not from a corner) never makes a degenerate triangle at a T-junction vertex.
-        centre = poly.mean(axis=0)
+        middle = poly.mean(axis=0)
         for i in range(len(poly)):
             a, b = poly[i], poly[(i + 1) % len(poly)]
-            tri2 = np.array([centre, a, b])
-            uv = _cap_uv(tri2, lo, hi)
+            tri2 = np.array([middle, a, b])
+            uv = cap_uv(tri2)
             tris.append((np.column_stack([tri2, np.full(3, z1)]), uv, up))
             tris.append((np.column_stack([tri2[::-1], np.full(3, z0)]), uv[::-1], down))
     for loop in _loops(outline):
-        lengths = [math.dist(a, b) for a, b in loop]
-        total = sum(lengths)
-        s = 0.0
-        for (a, b), length in zip(loop, lengths):
-            u0, u1 = s / total, (s + length) / total
-            s += length
+        for a, b in loop:
+            length = math.dist(a, b)
+            if texture is None:
+                uv = _BoxFaces.wall(np.array([0.0, 1.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0, 1.0]))
+            else:
+                uv = texture.wall(np.array([0.0, length, length, 0.0]), np.array([0.0, 0.0, height, height]))
             d = np.subtract(b, a) / length
             normal = np.array([d[1], -d[0], 0.0])  # outward for a CCW edge
             pa0, pb0, pb1, pa1 = (a[0], a[1], z0), (b[0], b[1], z0), (b[0], b[1], z1), (a[0], a[1], z1)
-            tris.append((np.array([pa0, pb0, pb1]), np.array([(u0, 0), (u1, 0), (u1, 1)]), normal))
-            tris.append((np.array([pa0, pb1, pa1]), np.array([(u0, 0), (u1, 1), (u0, 1)]), normal))
+            tris.append((np.array([pa0, pb0, pb1]), uv[[0, 1, 2]], normal))
+            tris.append((np.array([pa0, pb1, pa1]), uv[[0, 2, 3]], normal))
     return tris
 
 
@@ -585,17 +670,18 @@ def _box(x0: float, y0: float, x1: float, y1: float, z0: float, z1: float) -> _S
     return _prism(np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y1)], float), z0, z1)
 
 
-def _solids_visual(solids: list[_Solid]) -> list[tuple]:
+def _solids_visual(solids: list[_Solid], texture: _Planar | None) -> list[tuple]:
     """Visual triangles of a union of convex solids: every face of every solid, flat shaded.
 
-    Faces where two solids touch stay in the mesh; they are hidden inside and cost little. Faces that look
-    mostly up or down get the planar top-view mapping (as the caps of flat shapes); walls get (position along
-    the wall's main horizontal axis, height fraction).
+    Faces where two solids touch stay in the mesh; they are hidden inside and cost little. With a `texture`
+    (VIMA's meshed bases) faces that look mostly up or down take its planar projection and walls continue it;
+    without one, each solid is textured as a TinyRenderer box of its own extent (VIMA builds those bases of boxes).
     """
     allv = np.vstack([s.verts for s in solids])
-    lo, hi = allv.min(axis=0), allv.max(axis=0)
+    centre = (allv.min(axis=0)[:2] + allv.max(axis=0)[:2]) / 2
     tris = []
     for solid in solids:
+        lo, hi = solid.verts.min(axis=0), solid.verts.max(axis=0)
         for face in solid.faces:
             pts = solid.verts[list(face)]
             normal = np.zeros(3)
@@ -604,12 +690,14 @@ def _solids_visual(solids: list[_Solid]) -> list[tuple]:
                 normal += ((a[1] - b[1]) * (a[2] + b[2]), (a[2] - b[2]) * (a[0] + b[0]),
                            (a[0] - b[0]) * (a[1] + b[1]))
             normal /= np.linalg.norm(normal)
-            if abs(normal[2]) > 0.5:  # floors, decks and the bowl's flared inside: the top-view mapping
-                uv = _cap_uv(pts[:, :2], lo[:2], hi[:2])
+            axis = 1 if abs(normal[0]) >= abs(normal[1]) else 0  # a wall's main horizontal axis
+            if abs(normal[2]) > 0.5:  # floors, decks and the bowl's flared inside
+                uv = _BoxFaces.cap(pts[:, :2], lo[:2], hi[:2]) if texture is None else texture.cap(pts[:, :2], centre)
+            elif texture is None:
+                uv = _BoxFaces.wall((pts[:, axis] - lo[axis]) / (hi[axis] - lo[axis]),
+                                    (pts[:, 2] - lo[2]) / (hi[2] - lo[2]))
             else:
-                axis = 1 if abs(normal[0]) >= abs(normal[1]) else 0
-                uv = np.stack([(pts[:, axis] - lo[axis]) / (hi[axis] - lo[axis]),
-                               (pts[:, 2] - lo[2]) / (hi[2] - lo[2])], axis=1)
+                uv = texture.wall(pts[:, axis] - centre[axis], pts[:, 2] - allv[:, 2].min())
             for i in range(1, len(pts) - 1):
                 tris.append((pts[[0, i, i + 1]], uv[[0, i, i + 1]], normal))
     return tris
@@ -756,11 +844,13 @@ _PROFILE = {"block": "square-like", "shorter block": "square-like",
 def _geometry(name: str) -> _Geometry:
     if name in _SOLIDS:
         build = _SOLIDS[name][0]
-        return _Geometry(_solids_visual(build(False)), build(True))
+        return _Geometry(_solids_visual(build(False), None if name in _BOX_PIECES else _BASE_TEXTURE[name]),
+                         build(True))
     outline = _outline(name)
     visual, collision = _place_outline(outline, name)
     h = outline.height
-    return _Geometry(_extrude(visual, h), [_prism(poly, -h / 2, h / 2) for poly in collision])
+    texture = _kit_texture(name) if name in _DRAGGED else None
+    return _Geometry(_extrude(visual, h, texture), [_prism(poly, -h / 2, h / 2) for poly in collision])
 
 
 def _extent(geometry: _Geometry) -> tuple[float, float, float]:
