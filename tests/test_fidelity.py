@@ -1,4 +1,6 @@
 """Cheap facts of VIMA-Bench's look that our frames must share (benchmarks/fidelity.py measures the rest)."""
+import math
+
 import numpy as np
 import pytest
 
@@ -45,3 +47,68 @@ def test_object_assets_stay_on_white(world):
     asset = world.render_object_asset(info)
     for rgb, segm in ((asset.rgb_front, asset.segm_front), (asset.rgb_top, asset.segm_top)):
         assert (rgb[segm == 255] == 255).all() and (segm == info.obj_id).any()
+
+
+# VIMA's median top-view pixel count of each shape in its scenes (vimabench-measured.json, "shapes")
+VIMA_SCENE_TOP_PX = {
+    "L-shaped block": 297, "block": 310, "bowl": 1984, "container": 1653, "cross": 435, "diamond": 364,
+    "flower": 470, "frame": 385, "heart": 436, "hexagon": 479, "letter A": 267, "letter E": 269, "letter G": 323,
+    "letter M": 413, "letter R": 312, "letter T": 375, "letter V": 246, "pallet": 1606, "pan": 1572,
+    "pentagon": 440, "ring": 374, "round": 454, "shorter block": 309, "small block": 56, "square": 1913,
+    "star": 304, "triangle": 290,
+}
+
+
+def test_shapes_cover_vimas_area_in_the_top_view(world):
+    """Each shape alone on the table, median over a few yaws (edges alias at one yaw), within 10 % of VIMA's."""
+    ratios = {}
+    for shape, want in VIMA_SCENE_TOP_PX.items():
+        world.reset()
+        counts = []
+        for yaw in (0.3, 1.1, 2.0):
+            info = world.add_object(shape, "red", (0.5, 0.0), yaw=yaw)
+            counts.append(int((world.observe().segm_top == info.obj_id).sum()))
+            world.remove_object(info.obj_id)
+        ratios[shape] = round(float(np.median(counts)) / want, 3)
+    assert all(0.9 <= r <= 1.1 for r in ratios.values()), ratios
+
+
+def test_twist_turns_30_to_150_degrees_clockwise(world):
+    from vimagen.sim.episode import run_episode
+    from vimagen.sim.tasks.twist import ANGLES
+
+    assert ANGLES == (30, 60, 90, 120, 150)
+    for seed in range(4):
+        ep = run_episode(world, "twist", "L1", seed)
+        assert ep.success and ep.task_info["angle_in_degree"] in ANGLES
+        for action in ep.actions:  # the oracle's shortest turn is the drawn clockwise one
+            assert -150.5 <= math.degrees(action.delta_yaw) <= -29.5
+
+
+def test_visual_manipulation_distractor_is_a_base_shape_in_a_fifth_of_scenes(world):
+    from vimagen.sim.shapes import SHAPES
+
+    n, base_type = 60, 0
+    for seed in range(n):
+        make_task(world, "visual_manipulation", "L1", seed).reset()
+        distractor = next(o for o in world.objects if o.role == "distractor")
+        base_type += SHAPES[distractor.shape].category == "base"
+    assert 0.08 <= base_type / n <= 0.4
+
+
+@pytest.mark.parametrize("task, partition", [("visual_manipulation", "L1"), ("novel_noun", "L1")])
+def test_oracle_turns_the_object_to_the_bases_yaw(world, task, partition):
+    from vimagen.sim.episode import run_episode
+    from vimagen.sim.shapes import SHAPES
+    from vimagen.sim.tasks.base import angle_diff
+
+    turned = 0
+    for seed in range(3):
+        ep = run_episode(world, task, partition, seed)
+        assert ep.success
+        dragged = next(o for o in ep.objects if o.role == "dragged")
+        base = next(o for o in ep.objects if o.role == "base")
+        period = SHAPES[dragged.shape].symmetry
+        assert abs(angle_diff(dragged.pose_after.yaw, base.pose_before.yaw, period)) < math.radians(15)
+        turned += any(abs(a.delta_yaw) > 1e-3 for a in ep.actions)
+    assert turned >= 2

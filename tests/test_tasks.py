@@ -60,9 +60,12 @@ def _act(world, t, action):
 
 
 def test_visual_manipulation_distractor_into_base_fails(world):
-    t = _start(world, "visual_manipulation", 0)
+    for seed in range(10):  # a scene whose distractor is not a (fixed) base-type shape
+        t = _start(world, "visual_manipulation", seed)
+        distractor = next(o for o in world.objects if o.role == "distractor")
+        if world.is_movable(distractor.obj_id):
+            break
     base = next(o for o in world.objects if o.role == "base")
-    distractor = next(o for o in world.objects if o.role == "distractor")
     status = _act(world, t, t.place_action(distractor.obj_id, world.xy(base.obj_id)))
     assert not status.success and status.failure and "distractor" in status.failure
 

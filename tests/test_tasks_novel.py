@@ -268,7 +268,7 @@ def test_twist_prompt_matches_template(world, seed):
     assert prompt == ('"Twist" is defined as rotating object a specific angle. For examples: '
                       'From {before_twist_1} to {after_twist_1}. From {before_twist_2} to {after_twist_2}. '
                       f'From {{before_twist_3}} to {{after_twist_3}}. Now twist all {texture} objects.')
-    assert t.info["angle_in_degree"] in ANGLES and ANGLES == tuple(range(30, 331, 30))
+    assert t.info["angle_in_degree"] in ANGLES and ANGLES == tuple(range(30, 151, 30))
     assert 1 <= len(targets) <= 2 and len(world.objects) == 3
     assert [a.name for a in assets] == [f"{w}_twist_{i}" for i in (1, 2, 3) for w in ("before", "after")]
     assert all(a.type == "scene" for a in assets)

@@ -31,6 +31,7 @@ around every convex piece, so a body rests about 1 mm above its support.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import tempfile
@@ -730,18 +731,17 @@ def _round_dish(radius_top: float, radius_bottom: float, height: float, wall: fl
 
 
 def _bowl(collision: bool) -> list[_Solid]:
-    """Round and shallow: 0.17 m across the rim, 0.04 m high, walls flaring out from a 0.12 m foot."""
-    return _round_dish(0.085, 0.06, 0.04, wall=0.005, floor=0.005, sectors=16 if collision else 32)
+    """Round: 0.2 m across the rim (VIMA's bowl), 0.05 m high, walls flaring out from a 0.14 m foot."""
+    return _round_dish(0.1, 0.07, 0.05, wall=0.005, floor=0.005, sectors=16 if collision else 32)
 
 
 def _pan(collision: bool) -> list[_Solid]:
-    """A 0.16 m dish, 0.03 m high, with a straight handle along +y (0.24 m overall, as VIMA's frying pan).
+    """A 0.17 m dish, 0.03 m high, with a straight handle along +x to 0.21 m from its centre (VIMA's frying pan).
 
-    The origin is the dish centre, so the bounding box spans y in [-0.08, 0.16].
-    """
+    The origin is the dish centre, so the bounding box spans x in [-0.085, 0.21]."""
     h = 0.03
-    solids = _round_dish(0.08, 0.072, h, wall=0.005, floor=0.004, sectors=16 if collision else 32)
-    solids.append(_box(-0.012, 0.074, 0.012, 0.16, h / 2 - 0.008, h / 2))  # handle, overlapping the rim
+    solids = _round_dish(0.085, 0.077, h, wall=0.005, floor=0.004, sectors=16 if collision else 32)
+    solids.append(_box(0.079, -0.01, 0.21, 0.01, h / 2 - 0.008, h / 2))  # handle, overlapping the rim
     return solids
 
 
@@ -780,32 +780,37 @@ def _square(collision: bool) -> list[_Solid]:
 
 
 def _pallet(collision: bool) -> list[_Solid]:
-    """0.21 x 0.175 x 0.035: five top slats (along y) on three stringers (along x) on three bottom boards."""
-    sx, sy, h = 0.21, 0.175, 0.035
-    board, gap, deck = 0.034, 0.01, 0.008
+    """0.21 x 0.176 x 0.026, as VIMA's: seven slats along y on top (the outer ones wider) with 12.5 mm gaps that
+    show the table, three thin stringers along x, the same slats again below."""
+    sx, sy, h = 0.21, 0.176, 0.026
+    deck, outer, inner, gap, stringer = 0.003, 0.024, 0.0175, 0.0125, 0.008
     z0, z1 = -h / 2, h / 2
+    widths = [outer] + [inner] * 5 + [outer]
     solids = []
-    for i in range(5):  # top deck; the 1 cm gaps between slats show the stringers below
-        x0 = -sx / 2 + i * (board + gap)
-        solids.append(_box(x0, -sy / 2, x0 + board, sy / 2, z1 - deck, z1))
-    for y in (-sy / 2 + 0.015, 0.0, sy / 2 - 0.015):  # stringers, 0.03 wide
-        solids.append(_box(-sx / 2, y - 0.015, sx / 2, y + 0.015, z0 + deck, z1 - deck))
-    for x in (-sx / 2 + board / 2, 0.0, sx / 2 - board / 2):  # bottom deck
-        solids.append(_box(x - board / 2, -sy / 2, x + board / 2, sy / 2, z0, z0 + deck))
+    x = -sx / 2
+    for w in widths:
+        solids.append(_box(x, -sy / 2, x + w, sy / 2, z1 - deck, z1))
+        solids.append(_box(x, -sy / 2, x + w, sy / 2, z0, z0 + deck))
+        x += w + gap
+    for y in (-sy / 2 + stringer / 2, 0.0, sy / 2 - stringer / 2):
+        solids.append(_box(-sx / 2, y - stringer / 2, sx / 2, y + stringer / 2, z0 + deck, z1 - deck))
     return solids
 
 
-def _three_sided_rectangle(collision: bool) -> list[_Solid]:
-    """The sweep zone: three 0.04 m bands on three sides of a 0.2 m square, OPEN TOWARD +y (as VIMA's).
+BAND = 0.04  # width of the bands of the square and the three-sided rectangle, at every size (VIMA's)
 
-    The origin is the centre of the 0.2 m centre-line square, so the box spans x in [-0.12, 0.12] and
-    y in [-0.12, 0.10]. VIMA gives the zone no collision at all; ours has flat 2 mm pieces, which a pushed
-    block rides over; make the body non-colliding to match VIMA exactly.
-    """
-    b, w, z = 0.1, 0.04, _FLAT / 2
+
+def _three_sided_rectangle(collision: bool, width: float = 0.2, depth: float = 0.2) -> list[_Solid]:
+    """The sweep zone: three bands, BAND wide, centred on three sides of a `width` (x) by `depth` (y) rectangle,
+    OPEN TOWARD +y (as VIMA's). Each band is as long as its side of the centre line, as VIMA's boxes.
+
+    The origin is the centre of the centre-line rectangle. VIMA gives the zone no collision at all; ours has flat
+    2 mm pieces, which the sweep tasks make non-colliding."""
+    bx, by, w, z = width / 2, depth / 2, BAND / 2, _FLAT / 2
     return [
-        _box(-b - w / 2, -b - w / 2, b + w / 2, -b + w / 2, -z, z),  # closed side at -y
-        _box(-b - w / 2, -b + w / 2, -b + w / 2, b, -z, z), _box(b - w / 2, -b + w / 2, b + w / 2, b, -z, z),
+        _box(-bx, -by - w, bx, -by + w, -z, z),  # closed side at -y
+        _box(-bx - w, -by + w, -bx + w, by, -z, z), _box(bx - w, -by + w, bx + w, by, -z, z),  # sides
+        _box(-bx - w, -by, -bx, -by + w, -z, z), _box(bx, -by, bx + w, -by + w, -z, z),  # where sides meet it
     ]
 
 
@@ -956,6 +961,39 @@ def _spec(name: str) -> ShapeSpec:
     if name not in SHAPES:
         raise ValueError(f"unknown shape {name!r}; valid names: {', '.join(sorted(SHAPES))}")
     return SHAPES[name]
+
+
+# VIMA draws the three-sided rectangle's bands BAND wide at every size, so a scaled one gets a mesh of its own.
+_SIZED: dict[str, Callable[..., list[_Solid]]] = {"three-sided rectangle": _three_sided_rectangle}
+
+
+def sized_asset(name: str, scale: tuple[float, float, float]) -> tuple[ShapeAsset, tuple[float, float, float]]:
+    """The files of `name` drawn at `scale` (times its nominal size, per axis) and the meshScale to load them with.
+
+    Most shapes scale one mesh; those whose parts keep their width at every size (the three-sided rectangle's
+    bands) get a mesh made for that size, loaded unscaled in x and y. The returned spec's size is the real one.
+    """
+    scale = tuple(float(k) for k in scale)
+    if name not in _SIZED or (abs(scale[0] - 1) < 1e-9 and abs(scale[1] - 1) < 1e-9):
+        return shape_asset(name), scale
+    return _sized_asset(name, round(scale[0], 6), round(scale[1], 6)), (1.0, 1.0, scale[2])
+
+
+@cache
+def _sized_asset(name: str, kx: float, ky: float) -> ShapeAsset:
+    build = _SIZED[name]
+    width, depth = 0.2 * kx, 0.2 * ky  # the centre-line rectangle, 0.2 m square at scale 1
+    solids = build(False, width, depth)
+    geometry = _Geometry(_solids_visual(solids, None), build(True, width, depth))
+    spec = dataclasses.replace(SHAPES[name], size=_extent(geometry))
+    slug = f"{_slug(name)}_{kx:.6f}x{ky:.6f}"
+    folder = cache_dir()
+    visual, collision = folder / f"{slug}.obj", folder / f"{slug}_collision.obj"
+    if not (visual.exists() and collision.exists()):
+        folder.mkdir(parents=True, exist_ok=True)
+        _write_atomic(visual, _visual_obj(name, geometry.visual_triangles))
+        _write_atomic(collision, _collision_obj(name, geometry.pieces))
+    return ShapeAsset(spec, visual, collision)
 
 
 @cache

@@ -102,17 +102,17 @@ class World:
 
         `scale` multiplies the shape's nominal size per axis. Bases and sweep parts are fixed unless told.
         """
-        asset = shapes.shape_asset(shape)
-        scale3 = (scale,) * 3 if np.isscalar(scale) else tuple(scale)
-        size = tuple(float(s * k) for s, k in zip(asset.spec.size, scale3))
+        scale3 = tuple(float(k) for k in ((scale,) * 3 if np.isscalar(scale) else scale))
+        asset, mesh_scale = shapes.sized_asset(shape, scale3)
+        size = tuple(float(s * k) for s, k in zip(asset.spec.size, mesh_scale))
         if len(position) == 2:
             position = (position[0], position[1], size[2] / 2)
         if fixed is None:
             fixed = asset.spec.mass == 0.0
         mass = 0.0 if fixed else (asset.spec.mass or 0.1)
         bc = self.bc
-        col = bc.createCollisionShape(p.GEOM_MESH, fileName=str(asset.collision_path), meshScale=scale3)
-        vis = bc.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=scale3)
+        col = bc.createCollisionShape(p.GEOM_MESH, fileName=str(asset.collision_path), meshScale=mesh_scale)
+        vis = bc.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=mesh_scale)
         body = bc.createMultiBody(mass, col, vis, position, yaw_quaternion(yaw))
         bc.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1), textureUniqueId=self._texture(texture))
         bc.changeDynamics(body, -1, lateralFriction=0.6, spinningFriction=0.002, rollingFriction=0.0001,
@@ -263,9 +263,9 @@ class World:
             self._studio = _connect()
         st = self._studio
         st.resetSimulation()
-        asset = shapes.shape_asset(shape)
-        vis = st.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=scale3)
-        z = asset.spec.size[2] * scale3[2] / 2 if asset.spec.category == "dragged" else 0.0
+        asset, mesh_scale = shapes.sized_asset(shape, scale3)
+        vis = st.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=mesh_scale)
+        z = asset.spec.size[2] * mesh_scale[2] / 2 if asset.spec.category == "dragged" else 0.0
         body = st.createMultiBody(0, -1, vis, (WORKSPACE_CENTRE[0], WORKSPACE_CENTRE[1], z),
                                   yaw_quaternion(ASSET_YAW))
         st.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1),

@@ -76,8 +76,9 @@ class SweepTask(Task):
         scale[long_axis] = length / spec.size[long_axis]
         scale[1 - long_axis] = width / spec.size[1 - long_axis]
         self.line_box = (xy[0] - width / 2, xy[0] + width / 2, xy[1] - length / 2, xy[1] + length / 2)
-        return self.world.add_object("line", texture, (*xy, FLAT / 2), yaw=0.0 if long_axis == 1 else math.pi / 2,
-                                     scale=tuple(scale), role="constraint")
+        # 1 mm above the rectangle, so that where they cross the line shows on top (as VIMA's does)
+        return self.world.add_object("line", texture, (*xy, FLAT / 2 + 0.001),
+                                     yaw=0.0 if long_axis == 1 else math.pi / 2, scale=tuple(scale), role="constraint")
 
     def _scatter(self, count: int, texture: str, corner, spread: float, role: str) -> list[ObjectInfo]:
         placed: list[ObjectInfo] = []

@@ -63,6 +63,9 @@ class Task:
     # The task's own VIMA default for dragged textures, used on levels that leave textures at their defaults
     # (L3, L4); None: the default half that `partitions.pools` gives.
     default_dragged_textures: ClassVar[tuple[str, ...] | None] = None
+    # Whether the oracle turns an object it puts onto a base to the base's yaw (modulo the object's symmetry), as
+    # VIMA's oracle does in visual_manipulation and the novel tasks.
+    turn_to_base: ClassVar[bool] = False
 
     def __init__(self, world: World, rng: np.random.Generator, pools: Pools):
         self.world = world
@@ -131,7 +134,9 @@ class Task:
         w = self.world
         pending = [g for g in stage if not self.goal_reached(g)]
         goal = max(pending, key=lambda g: np.linalg.norm(w.xy(g.obj_id) - self._target_xy(g)))
-        yaw = None if goal.yaw is None else goal.yaw
+        yaw = goal.yaw
+        if yaw is None and self.turn_to_base and goal.target_obj is not None:
+            yaw = w.pose(goal.target_obj).yaw
         return self.place_action(goal.obj_id, self._target_xy(goal), yaw)
 
     def _target_xy(self, goal: PlaceGoal) -> np.ndarray:

@@ -43,6 +43,7 @@ class NovelAdj(Task):
     group = GROUP
     max_steps = 3
     tolerance = 0.10
+    turn_to_base = True  # as VIMA's oracle
     num_geometric_distractors = 0
 
     def reset(self):

@@ -28,6 +28,7 @@ class NovelNoun(Task):
     group = GROUP
     max_steps = 3
     tolerance = 0.10
+    turn_to_base = True  # as VIMA's oracle
 
     def reset(self):
         p = self.pools

@@ -5,7 +5,9 @@ Task Description: '"Twist" is defined as rotating object a specific angle. For e
 {before_twist_1} to {after_twist_1}. ... (three pairs) Now twist all {twist_obj_texture} objects.' The
 texture is written as its name; before/after are scene images of one example object alone on the table,
 turned clockwise by the angle.
-Randomizations: the angle from 30, 60, ..., 330 degrees (clockwise seen from above); 3 objects, 1 or 2 of
+Randomizations: the angle from 30, 60, 90, 120, 150 degrees clockwise seen from above (VIMA's twist lists 30-330,
+but its rotate base class overwrites the list, so these are the angles VIMA draws; the recorded angle is the drawn
+one, and being at most 150 the oracle's shortest turn is that same clockwise turn); 3 objects, 1 or 2 of
 them targets, all of asymmetric shapes from the dragged pool (drawn independently) at free spots with random
 yaws; the targets share one texture, the distractors have others. Each example: one of the targets' shapes,
 a texture other than the targets', a spot in x [0.4375, 0.5625], y [-0.375, 0.375] and a random yaw.
@@ -22,7 +24,7 @@ from vimagen.sim.shapes import NO_SYMMETRY, SHAPES
 from vimagen.sim.tasks._novel import GROUP, spawn_clear, vima_failure
 from vimagen.sim.tasks.base import PlaceGoal, Task, register_task
 
-ANGLES = tuple(range(30, 331, 30))
+ANGLES = tuple(range(30, 151, 30))
 NUM_OBJECTS = 3
 N_SUPPORTS = 3
 DEMO_X, DEMO_Y = (0.4375, 0.5625), (-0.375, 0.375)
