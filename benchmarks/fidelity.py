@@ -9,7 +9,9 @@ The reference was measured in VIMA-Bench on 10 episodes per task (seeds 0-9; pla
   front-view pixel count and centroid row (the asset's scale and height: ratio 0.8-1.25, row within 3 px);
 - the table's and the floor's colour (within 5 units per channel), the floor's segmentation id (0) and share of the
   front image, the first task object's id (5 suction, 4 spatula);
-- plain colours under the light: median over objects of each red / blue object's mean RGB, top and front (within 5);
+- plain colours under the light: median over objects of each red / blue object's mean RGB, top and front (within 5;
+  the front value mixes top and side faces, so it depends on which shapes the draw gave red or blue: the row shows
+  our spread);
 - textures: per-texture mean RGB distance in the top view (rows from benchmarks/fidelity_textures.py).
 Objects with fewer than 20 visible pixels are left out of the colour medians, as on VIMA's side.
 """
@@ -125,7 +127,11 @@ def scene_rows(s: Survey, ref: dict) -> list[dict]:
             values = s.colours[(colour, view)]
             vima = scene["plain_colour_shading"][f"{colour}_{view}"]
             if values:
-                rows.append(_colour_row(f"{colour} {view} ({len(values)} objects)", _rgb(values), vima))
+                row = _colour_row(f"{colour} {view} ({len(values)} objects)", _rgb(values), vima)
+                if view == "front":  # a median over a random draw of objects: show how wide ours spreads
+                    lo, hi = (tuple(int(round(c)) for c in np.percentile(values, q, axis=0)) for q in (25, 75))
+                    row["ours"] = f"{row['ours']} (p25 {lo}, p75 {hi})"
+                rows.append(row)
             else:
                 rows.append(_row(f"{colour} {view}", "not seen", tuple(vima), "", "seen", False))
     return rows
@@ -157,13 +163,23 @@ def shape_rows(s: Survey, ref: dict) -> list[dict]:
     return rows
 
 
-def texture_rows_or_none() -> list[dict] | None:
+def texture_rows_or_none(reference: Path, world: World) -> list[dict] | None:
+    """The per-texture rows of benchmarks/fidelity_textures.py and two summary rows (max and median delta RGB);
+    None when that module is absent."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     try:
         from fidelity_textures import texture_rows
     except ImportError:
         return None
-    return texture_rows()
+    rows = texture_rows(reference, world)
+    deltas = [float(r["delta"]) for r in rows]
+    target = rows[0]["target"] if rows else ""
+    limit = float(target.split()[-1]) if target else 0.0
+    summary = [_row(f"textures: max delta RGB ({len(rows)})", round(max(deltas), 1), "", "", target,
+                    max(deltas) <= limit),
+               _row(f"textures: median delta RGB ({len(rows)})", round(statistics.median(deltas), 1), "", "", target,
+                    statistics.median(deltas) <= limit)]
+    return summary + rows
 
 
 def print_table(rows: list[dict]) -> None:
@@ -186,7 +202,7 @@ def main() -> None:
     world = World()
     s = survey(world, args.seeds)
     rows = scene_rows(s, ref) + shape_rows(s, ref)
-    textures = texture_rows_or_none()
+    textures = texture_rows_or_none(args.reference, world)
     if textures is None:
         print("textures were not measured: benchmarks/fidelity_textures.py is absent")
     else:

@@ -731,8 +731,8 @@ def _round_dish(radius_top: float, radius_bottom: float, height: float, wall: fl
 
 
 def _bowl(collision: bool) -> list[_Solid]:
-    """Round: 0.2 m across the rim (VIMA's bowl), 0.05 m high, walls flaring out from a 0.14 m foot."""
-    return _round_dish(0.1, 0.07, 0.05, wall=0.005, floor=0.005, sectors=16 if collision else 32)
+    """Round: 0.2 m across the rim, 0.065 m high (VIMA's bowl), walls flaring out from a 0.14 m foot."""
+    return _round_dish(0.1, 0.07, 0.065, wall=0.005, floor=0.005, sectors=16 if collision else 32)
 
 
 def _pan(collision: bool) -> list[_Solid]:
