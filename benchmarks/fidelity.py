@@ -30,7 +30,7 @@ import numpy as np
 from vimagen.sim.episode import make_task
 from vimagen.sim.partitions import PARTITION_TASKS
 from vimagen.sim.tasks import TASKS, SceneError
-from vimagen.sim.world import FIRST_OBJECT_ID, PLANE_ID, TABLE_ID, World
+from vimagen.sim.world import PLANE_ID, TABLE_ID, World
 
 _REFERENCE = Path("shared") / "reference" / "vimabench-measured.json"
 # ../shared beside the checkout (a worktree may sit one level deeper)
@@ -99,7 +99,7 @@ def _row(check: str, ours, vima, delta, target: str, ok: bool) -> dict:
 
 
 def _rgb(values) -> tuple[int, ...]:
-    return tuple(int(round(float(c))) for c in np.median(np.asarray(values), axis=0))
+    return tuple(round(float(c)) for c in np.median(np.asarray(values), axis=0))
 
 
 def _colour_row(check: str, ours: tuple, vima) -> dict:
@@ -129,7 +129,7 @@ def scene_rows(s: Survey, ref: dict) -> list[dict]:
             if values:
                 row = _colour_row(f"{colour} {view} ({len(values)} objects)", _rgb(values), vima)
                 if view == "front":  # a median over a random draw of objects: show how wide ours spreads
-                    lo, hi = (tuple(int(round(c)) for c in np.percentile(values, q, axis=0)) for q in (25, 75))
+                    lo, hi = (tuple(round(float(c)) for c in np.percentile(values, q, axis=0)) for q in (25, 75))
                     row["ours"] = f"{row['ours']} (p25 {lo}, p75 {hi})"
                 rows.append(row)
             else:
