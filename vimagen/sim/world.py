@@ -37,8 +37,10 @@ ASSET_YAW = math.pi / 2  # object prompt assets show the object turned this far 
 
 _TABLE_RGBA = (0.2, 0.2, 0.2, 1.0)
 # VIMA's plane has only a collision box, which TinyRenderer draws in its default white: the floor beyond the table
-# shows light grey (239 under the default light) with segmentation id 0.
-_PLANE_RGBA = (1.0, 1.0, 1.0, 1.0)
+# shows light grey (239 under the default light, every pixel alike: it is flat and evenly lit) with segmentation id
+# 0. Rasterizing a floor that covers a third of the front image costs about half a frame more, so ours is invisible
+# and the pixels that show nothing are painted as VIMA's floor looks (byte for byte the same image).
+FLOOR_RGB = (239, 239, 239)
 # Lighting: VIMA passes no light arguments, so TinyRenderer's defaults light its images. We pass none either, and
 # never may: a client keeps the last light arguments any call gave it.
 
@@ -77,7 +79,7 @@ class World:
         self._textures.clear()
         plane = bc.createMultiBody(
             0, bc.createCollisionShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01)),
-            bc.createVisualShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01), rgbaColor=_PLANE_RGBA), (0, 0, -0.0115))
+            bc.createVisualShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01), rgbaColor=(1, 1, 1, 0)), (0, 0, -0.0115))
         half = ((X_BOUNDS[1] - X_BOUNDS[0]) / 2, (Y_BOUNDS[1] - Y_BOUNDS[0]) / 2, 0.0005)
         table = bc.createMultiBody(
             0, bc.createCollisionShape(p.GEOM_BOX, halfExtents=half),
@@ -228,7 +230,7 @@ class World:
 
     # ------------------------------------------------------------ rendering
     def render(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-        return _render(self.bc, camera)
+        return _render(self.bc, camera, floor=True)
 
     def observe(self) -> Observation:
         rgb_f, seg_f = self.render(CAMERAS["front"])
@@ -284,12 +286,16 @@ def _connect() -> BulletClient:
         return BulletClient(connection_mode=p.DIRECT)
 
 
-def _render(bc: BulletClient, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+def _render(bc: BulletClient, camera: Camera, floor: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """RGB and uint8 segmentation; with `floor`, pixels that show nothing show VIMA's floor (grey, id 0)."""
     _, _, rgba, _, seg = bc.getCameraImage(WIDTH, HEIGHT, camera.view_matrix, camera.projection_matrix,
                                            renderer=p.ER_TINY_RENDERER)
     rgb = np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(HEIGHT, WIDTH, 4)[:, :, :3])
     seg = np.asarray(seg, dtype=np.int32).reshape(HEIGHT, WIDTH)
-    segm = np.where(seg < 0, NO_OBJECT, seg & ((1 << 24) - 1)).astype(np.uint8)
+    empty = seg < 0
+    if floor:
+        rgb[empty] = FLOOR_RGB
+    segm = np.where(empty, PLANE_ID if floor else NO_OBJECT, seg & ((1 << 24) - 1)).astype(np.uint8)
     return rgb, segm
 
 
