@@ -22,6 +22,7 @@ ROTATION_TOLERANCE = math.radians(15)
 PICK_MARGIN = 0.006  # metres around a pick point that must also lie on the object
 _RING = np.array([[0.0, 0.0]] + [[PICK_MARGIN * math.cos(a), PICK_MARGIN * math.sin(a)]
                                  for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)])
+_PICK_CHUNK = 16  # candidate pick points tested per ray batch
 TASKS: dict[str, type[Task]] = {}
 
 
@@ -167,11 +168,17 @@ class Task:
         centre = w.xy(obj_id)
         g = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], 15), np.linspace(lo[1], hi[1], 15)), -1).reshape(-1, 2)
         g = np.vstack([centre[None], g[np.argsort(np.linalg.norm(g - centre, axis=1), kind="stable")]])
-        rays = (g[:, None, :] + _RING[None, :, :]).reshape(-1, 2)
-        hits = w.bc.rayTestBatch([(x, y, 1.0) for x, y in rays], [(x, y, -0.05) for x, y in rays])
-        on_object = np.array([h[0] == obj_id for h in hits]).reshape(len(g), len(_RING))
-        score = on_object.sum(axis=1)
-        return g[int(np.argmax(score))]  # the first point (nearest the centre) with the best score
+        best, best_score = 0, -1
+        for start in range(0, len(g), _PICK_CHUNK):  # nearest points first; stop at the first one fully on it
+            rays = (g[start:start + _PICK_CHUNK, None, :] + _RING[None, :, :]).reshape(-1, 2)
+            hits = w.bc.rayTestBatch([(x, y, 1.0) for x, y in rays], [(x, y, -0.05) for x, y in rays])
+            score = np.array([h[0] == obj_id for h in hits]).reshape(-1, len(_RING)).sum(axis=1)
+            k = int(np.argmax(score))
+            if score[k] > best_score:
+                best, best_score = start + k, int(score[k])
+            if best_score == len(_RING):
+                break
+        return g[best]  # the first point (nearest the centre) with the best score
 
     # ------------------------------------------------------- scene helpers
     def choice(self, options, size: int | None = None, replace: bool = False):
