@@ -14,10 +14,12 @@ Frames and conventions (at scale 1):
   L-block's 14 mm in x and in y, a heart's 10 mm, a letter's up to 7 mm).
 - Bases and sweep parts are fixed (mass 0): their origin is the centre of what they receive (the pan's dish,
   the centre line square of the three-sided rectangle), not their bounding-box centre.
-- Flat outlines are drawn in a 2D frame with u = right and v = up, which maps to world y = u and x = -v: the
-  top camera shows +y to the right and +x downward, so letters read upright there. Caps are textured with that
-  same planar (u, v), normalised over the bounding box, so textures also stand upright in the top view; walls
-  take (perimeter fraction, height fraction).
+- Flat outlines are drawn upright in a 2D frame with u = right and v = up, which maps to world y = u and x = -v
+  (the top camera shows +y to the right and +x downward), then turned the way VIMA's mesh of that shape lies at
+  yaw 0 (its letters lie on their right side; VIMA's prompt assets turn them +90 degrees, upright again).
+- Texture coordinates put the image where VIMA's meshes put it (see "texture coordinates" below): kit shapes
+  show about a third of the image, turned and placed as on VIMA's mesh; box-like pieces show TinyRenderer's
+  box mapping, one corner quarter of the image per face.
 
 Sizes are what VIMA-Bench renders, not the larger size_range of its object encyclopedia, which it only uses to
 reserve room when placing objects (kept here as ``VIMA_NOMINAL_SIZE``): a dragged shape of VIMA scale factor k
@@ -29,6 +31,7 @@ around every convex piece, so a body rests about 1 mm above its support.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import tempfile
@@ -42,7 +45,7 @@ import numpy as np
 
 from vimagen.cache import asset_dir
 
-ASSET_VERSION = 1
+ASSET_VERSION = 2
 
 NO_SYMMETRY = 2 * math.pi
 # Round things look the same at every yaw. A small positive period (1 degree) keeps "yaw modulo symmetry"
@@ -208,14 +211,14 @@ def _letter_a():
 
 
 def _letter_e():
-    w, s = 0.7, _STROKE
-    parts = [_rect(0, 0, s, 1), _rect(s, 1 - s, w, 1), _rect(s, 0.5 - s / 2, 0.9 * w, 0.5 + s / 2),
+    w, s = 0.56, _STROKE  # VIMA's E is narrow: 0.56 of its height
+    parts = [_rect(0, 0, s, 1), _rect(s, 1 - s, w, 1), _rect(s, 0.5 - s / 2, 0.96 * w, 0.5 + s / 2),
              _rect(s, 0, w, s)]
     return parts, parts
 
 
 def _letter_g():
-    w, s, c = 0.85, _STROKE, _CHAMFER
+    w, s, c = 0.85, 0.175, 0.15  # VIMA's G is round: thin strokes, wide cuts at the corners
     bar_top = 0.5  # the inward spur's top; the gap of the G opens above it
     parts = [
         _corner(0, 1 - s, s, -1, 1, c), _rect(s, 1 - s, w, 1),  # top-left corner, top bar
@@ -228,16 +231,16 @@ def _letter_g():
 
 
 def _letter_m():
-    w, s = 1.0, _STROKE
+    w, s = 1.0, 0.23
     cx = w / 2
-    vm_top, d = 0.45, 0.38  # where the diagonals meet on the centre line; their vertical thickness
+    vm_top, d = 0.45, 0.42  # where the diagonals meet on the centre line; their vertical thickness
     diag = _poly((s, 1), (s, 1 - d), (cx, vm_top - d), (cx, vm_top))
     parts = [_rect(0, 0, s, 1), _rect(w - s, 0, w, 1), diag, _mirror_u(diag, cx)]
     return parts, parts
 
 
 def _letter_r():
-    w, s, c = 0.8, _STROKE, _CHAMFER
+    w, s, c = 0.74, 0.17, _CHAMFER
     vb = 0.42  # bottom of the bowl
     parts = [
         _rect(0, 0, s, 1),  # stem
@@ -250,13 +253,13 @@ def _letter_r():
 
 
 def _letter_t():
-    w, s = 0.85, _STROKE
+    w, s = 1.0, 0.3  # VIMA's T is square with thick strokes
     parts = [_rect(0, 1 - s, w, 1), _rect(w / 2 - s / 2, 0, w / 2 + s / 2, 1 - s)]
     return parts, parts
 
 
 def _letter_v():
-    w, hw, bottom = 0.9, 0.22, 0.2
+    w, hw, bottom = 0.9, 0.2, 0.2
     cx = w / 2
 
     def outer(v):  # left edge of the left arm, from (0, 1) down to the flat bottom
@@ -284,7 +287,9 @@ def _diamond():
 
 
 def _triangle():
-    parts = [_regular(3, 1.0, math.pi / 2)]  # equilateral, pointing up
+    # Equilateral, pointing up, so that it really has the 120 degree symmetry VIMA declares (VIMA's mesh is an
+    # isosceles triangle as tall as wide; ours has its area)
+    parts = [_regular(3, 1.0, math.pi / 2)]
     return parts, parts
 
 
@@ -301,20 +306,34 @@ def _pentagon():
 def _star():
     """Five points: a centre pentagon and one triangle per point (an exact convex partition)."""
     outer = _regular(5, 1.0, math.pi / 2)
-    inner = _regular(5, 0.45, math.pi / 2 + math.pi / 5)  # inner corners between the points
+    inner = _regular(5, 0.51, math.pi / 2 + math.pi / 5)  # inner corners between the points
     parts = [inner] + [_poly(inner[i], inner[i - 1], outer[i]) for i in range(5)]
     return parts, parts
 
 
+def _clip(poly: np.ndarray, a: float, b: float, c: float) -> np.ndarray:
+    """The part of a convex CCW polygon where a u + b v <= c (Sutherland-Hodgman, one edge)."""
+    out = []
+    for p, q in zip(poly, np.roll(poly, -1, axis=0)):
+        fp, fq = a * p[0] + b * p[1] - c, a * q[0] + b * q[1] - c
+        if fp <= 0:
+            out.append(p)
+        if fp * fq < 0:
+            out.append(p + fp / (fp - fq) * (q - p))
+    return np.array(out)
+
+
 def _flower():
-    """A square centre with four round petals, each a circle segment standing on one side of the square."""
-    a, rp = 0.3, 0.42  # centre half-width, petal radius
-    d = a + math.sqrt(rp * rp - a * a)  # petal circle centre, chosen so its chord is exactly one square side
-    half = math.atan2(a, a - d)  # angle of the chord ends seen from the petal centre
-    arc = _arc((d, 0.0), rp, -half, half, 24)
-    petal = np.vstack([[(a, -a)], arc[1:-1], [(a, a)]])  # exact chord ends, shared with the centre square
-    square = _rect(-a, -a, a, a)
-    parts = [square] + [_rot90(petal, k) for k in range(4)]
+    """Four round petals that overlap at the corners (as VIMA's, which fills 64 % of its box) around a square.
+
+    Each petal is a disc through the centre cut to its quarter wedge (|v| <= u for the +u petal) beyond the square,
+    so the pieces are convex and meet along the diagonals, where the outline has its notches."""
+    a, r = 0.3, 0.52  # centre half-width; petal radius, the disc centred r from the centre
+    disc = _regular(96, r, 0.0) + (r, 0.0)
+    petal = _clip(_clip(_clip(disc, -1, 0, -a), -1, 1, 0), -1, -1, 0)
+    petal[np.argmin(np.abs(petal - (a, -a)).sum(axis=1))] = (a, -a)  # exact corners, shared with the square
+    petal[np.argmin(np.abs(petal - (a, a)).sum(axis=1))] = (a, a)
+    parts = [_rect(-a, -a, a, a)] + [_rot90(petal, k) for k in range(4)]
     return parts, parts
 
 
@@ -372,20 +391,26 @@ _DRAGGED: dict[str, tuple[Callable, float, float]] = {
     "letter G": (_letter_g, 1.8, 19),
     "letter M": (_letter_m, 1.7, 19),
     "letter R": (_letter_r, 1.8, 19),
-    "letter T": (_letter_t, 1.8, 19),
+    "letter T": (_letter_t, 1.8, 20),
     "letter V": (_letter_v, 1.8, 19),
     "cross": (_cross, 1.6, 20),
     "diamond": (_diamond, 1.6, 25),  # 25 x 20 units
-    "triangle": (_triangle, 1.6, 20),
+    "triangle": (_triangle, 1.6, 21.49),  # side 21.49 units: the 200 units^2 of VIMA's
     "flower": (_flower, 1.8, 20),
     "heart": (_heart, 1.8, 20),
     "hexagon": (_hexagon, 1.8, 20),  # VIMA's size range spans k = 1.6-1.8; its mesh is scaled by 1.8
-    "pentagon": (_pentagon, 1.8, 20),
+    "pentagon": (_pentagon, 1.8, 19.02),  # circumradius 10 units
     "L-shaped block": (_l_block, 1.6, 20),
     "ring": (_ring, 1.6, 20),
     "round": (_round, 1.6, 20),
     "star": (_star, 1.8, 20),
 }
+
+# Quarter turns (counter-clockwise seen from above) from our upright drawing to the way VIMA's mesh lies at yaw 0:
+# its letters lie on their right side (the T on its head), its triangle and pentagon point to -y, its star to +x.
+# VIMA shows object prompt assets turned +90 degrees, which stands most letters upright again.
+_TURNS = {**{f"letter {c}": 3 for c in "AEGMRV"}, "letter T": 2, "triangle": 1, "pentagon": 1, "star": 2,
+          "heart": 3, "L-shaped block": 3}
 
 # name: (footprint x, footprint y, height, mass). VIMA's block and shorter block weigh 0.01 kg, its small
 # block 0.001 kg: we give the two blocks the dragged objects' 0.1 kg (they are picked and stacked like them)
@@ -410,7 +435,8 @@ def _outline(name: str) -> _Outline:
 
 
 def _place_outline(outline: _Outline, name: str) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Scale to the footprint, put the area centroid at the origin, turn (u, v) into world (-v, u)."""
+    """Scale to the footprint, put the area centroid at the origin, turn (u, v) into world (-v, u), then turn
+    the shape as VIMA's mesh lies (exact quarter turns, so shared edges stay bit-equal)."""
     pts = np.vstack(outline.visual)
     extent = pts.max(axis=0) - pts.min(axis=0)
     if name in _BOXES:  # boxes: scale each axis (world x = -v, y = u)
@@ -422,9 +448,90 @@ def _place_outline(outline: _Outline, name: str) -> tuple[list[np.ndarray], list
 
     def place(poly):
         q = poly * scale - centroid
-        return np.stack([-q[:, 1], q[:, 0]], axis=1)
+        return _rot90(np.stack([-q[:, 1], q[:, 0]], axis=1), _TURNS.get(name, 0))
 
     return [place(p) for p in outline.visual], [place(p) for p in outline.collision]
+
+
+# ============================================================================ texture coordinates
+#
+# Where the texture image lands on each shape, as on VIMA's meshes (read from their texture coordinates), so a
+# pattern shows at the same scale, turn and place on our shape as on VIMA's. Two kinds:
+# - kit shapes (the dragged ones) and VIMA's meshed bases: one planar projection over the whole top, the image
+#   repeating every `period` metres, its u axis turned to `angle` (degrees from world +x at yaw 0; v is u turned
+#   +90 degrees), (u, v) = `centre_uv` at the centre of the shape's box. A kit shape shows about a third of the
+#   image across; walls continue the image along the perimeter and up the height.
+# - boxes (VIMA's blocks, and the bars of its container, square, three-sided rectangle and line are URDF boxes):
+#   TinyRenderer gives each box face one corner quarter of the image; every box-like piece here does the same.
+
+
+@dataclass(frozen=True)
+class _Planar:
+    angle: float  # degrees
+    period_u: float  # metres
+    period_v: float
+    centre_uv: tuple[float, float]
+
+    def cap(self, xy: np.ndarray, centre: np.ndarray) -> np.ndarray:
+        a = math.radians(self.angle)
+        d = xy - centre
+        along_u = d @ np.array([math.cos(a), math.sin(a)])
+        along_v = d @ np.array([-math.sin(a), math.cos(a)])
+        uv = np.stack([self.centre_uv[0] + along_u / self.period_u, self.centre_uv[1] + along_v / self.period_v],
+                      axis=1)
+        return np.clip(uv, 0.0, 1.0)  # VIMA's caps lie inside the image; rounding must not wrap them
+
+    def wall(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """One wall face: `s` metres along it, `z` metres up. Like VIMA's, each wall is its own patch of the image
+        at the cap's scale, kept inside the image."""
+        u, v = s / self.period_u, z / self.period_v
+        u0 = np.clip(self.centre_uv[0] - (u.max() + u.min()) / 2, -u.min(), 1 - u.max())
+        v0 = np.clip(self.centre_uv[1] - (v.max() + v.min()) / 2, -v.min(), 1 - v.max())
+        return np.stack([u + u0, v + v0], axis=1)
+
+
+class _BoxFaces:
+    """TinyRenderer's box: the top shows the image's columns 3/4-1 along +x and rows 3/4-1 along +y (texture v
+    0.25-0; v counts up from the image's bottom row); a side shows columns 0-1/4 from its top edge down and rows
+    1/2-3/4 along its length."""
+
+    @staticmethod
+    def cap(xy: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        t = (xy - lo) / (hi - lo)
+        return np.stack([0.75 + 0.25 * t[:, 0], 0.25 * (1 - t[:, 1])], axis=1)
+
+    @staticmethod
+    def wall(s_frac: np.ndarray, z_frac: np.ndarray) -> np.ndarray:
+        return np.stack([0.25 * (1 - z_frac), 0.5 - 0.25 * s_frac], axis=1)
+
+
+# Kit shapes: (angle, period along u and along v in VIMA mesh units, (u, v) at the box centre). A mesh unit is
+# 0.003 k m for a shape of VIMA scale factor k (0.0054 m for k = 1.8).
+_KIT_TEXTURE: dict[str, tuple[float, float, float, tuple[float, float]]] = {
+    "letter A": (180, 52.5, 52.5, (0.54, 0.54)), "letter E": (180, 54.2, 54.2, (0.29, 0.54)),
+    "letter G": (0, 59.4, 59.4, (0.38, 0.16)), "letter M": (180, 60.0, 60.0, (0.45, 0.49)),
+    "letter R": (180, 57.8, 57.8, (0.44, 0.16)), "letter T": (-90, 60.0, 60.0, (0.17, 0.5)),
+    "letter V": (180, 51.5, 51.5, (0.15, 0.57)), "cross": (-90, 60.0, 60.0, (0.17, 0.17)),
+    "diamond": (-129, 47.6, 47.6, (0.84, 0.61)), "triangle": (-153, 55.8, 55.8, (0.56, 0.64)),
+    "flower": (-45, 45.4, 45.4, (0.19, 0.56)), "heart": (90, 78.8, 34.3, (0.46, 0.28)),
+    "hexagon": (-120, 40.0, 40.0, (0.72, 0.75)), "pentagon": (-126, 58.9, 58.9, (0.49, 0.17)),
+    "L-shaped block": (90, 60.0, 60.0, (0.17, 0.5)), "ring": (-76, 60.0, 60.0, (0.17, 0.5)),
+    "round": (-76, 48.2, 48.2, (0.21, 0.62)), "star": (-36, 47.1, 47.1, (0.67, 0.23)),
+}
+# VIMA's meshed bases, in metres: the frame shows 0.28 of the image across, the pallet about 0.4.
+_BASE_TEXTURE: dict[str, _Planar] = {
+    "frame": _Planar(180, 0.643, 0.643, (0.14, 0.14)),
+    "pallet": _Planar(180, 0.537, 0.407, (0.41, 0.21)),
+    "bowl": _Planar(180, 0.4, 0.4, (0.5, 0.5)),
+    "pan": _Planar(180, 0.48, 0.48, (0.5, 0.5)),
+}
+_BOX_PIECES = ("container", "square", "three-sided rectangle", "line")
+
+
+def _kit_texture(name: str) -> _Planar:
+    angle, pu, pv, centre = _KIT_TEXTURE[name]
+    unit = _KIT_UNIT_XY * _DRAGGED[name][1]
+    return _Planar(angle, pu * unit, pv * unit, centre)
 
 
 # ============================================================================ extrusion
@@ -505,39 +612,41 @@ def _loops(edges: list[tuple]) -> list[list[tuple]]:
     return loops
 
 
-def _cap_uv(pts: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Planar texture coordinates in the outline frame: u along world +y, v along world -x, both in [0, 1]."""
-    return np.stack([(pts[:, 1] - lo[1]) / (hi[1] - lo[1]), (hi[0] - pts[:, 0]) / (hi[0] - lo[0])], axis=1)
+def _extrude(parts: list[np.ndarray], height: float, texture: _Planar | None) -> list[tuple]:
+    """Visual triangles of a flat shape: top and bottom caps (a fan per convex part) and the side walls.
 
-
-def _extrude(parts: list[np.ndarray], height: float) -> list[tuple]:
-    """Visual triangles of a flat shape: top and bottom caps (a fan per convex part) and the side walls."""
+    `texture` places the image as on VIMA's kit mesh; None: as on a box (the blocks)."""
     refined, outline = _refine(parts)
     lo, hi = np.vstack(parts).min(axis=0), np.vstack(parts).max(axis=0)
+    centre = (lo + hi) / 2
+
+    def cap_uv(pts):
+        return _BoxFaces.cap(pts, lo, hi) if texture is None else texture.cap(pts, centre)
+
     z0, z1 = -height / 2, height / 2
     tris = []
     up, down = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -1.0])
     for poly in refined:
         # A fan from the centre (not from a corner) never makes a degenerate triangle at a T-junction vertex.
-        centre = poly.mean(axis=0)
+        middle = poly.mean(axis=0)
         for i in range(len(poly)):
             a, b = poly[i], poly[(i + 1) % len(poly)]
-            tri2 = np.array([centre, a, b])
-            uv = _cap_uv(tri2, lo, hi)
+            tri2 = np.array([middle, a, b])
+            uv = cap_uv(tri2)
             tris.append((np.column_stack([tri2, np.full(3, z1)]), uv, up))
             tris.append((np.column_stack([tri2[::-1], np.full(3, z0)]), uv[::-1], down))
     for loop in _loops(outline):
-        lengths = [math.dist(a, b) for a, b in loop]
-        total = sum(lengths)
-        s = 0.0
-        for (a, b), length in zip(loop, lengths):
-            u0, u1 = s / total, (s + length) / total
-            s += length
+        for a, b in loop:
+            length = math.dist(a, b)
+            if texture is None:
+                uv = _BoxFaces.wall(np.array([0.0, 1.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0, 1.0]))
+            else:
+                uv = texture.wall(np.array([0.0, length, length, 0.0]), np.array([0.0, 0.0, height, height]))
             d = np.subtract(b, a) / length
             normal = np.array([d[1], -d[0], 0.0])  # outward for a CCW edge
             pa0, pb0, pb1, pa1 = (a[0], a[1], z0), (b[0], b[1], z0), (b[0], b[1], z1), (a[0], a[1], z1)
-            tris.append((np.array([pa0, pb0, pb1]), np.array([(u0, 0), (u1, 0), (u1, 1)]), normal))
-            tris.append((np.array([pa0, pb1, pa1]), np.array([(u0, 0), (u1, 1), (u0, 1)]), normal))
+            tris.append((np.array([pa0, pb0, pb1]), uv[[0, 1, 2]], normal))
+            tris.append((np.array([pa0, pb1, pa1]), uv[[0, 2, 3]], normal))
     return tris
 
 
@@ -562,17 +671,18 @@ def _box(x0: float, y0: float, x1: float, y1: float, z0: float, z1: float) -> _S
     return _prism(np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y1)], float), z0, z1)
 
 
-def _solids_visual(solids: list[_Solid]) -> list[tuple]:
+def _solids_visual(solids: list[_Solid], texture: _Planar | None) -> list[tuple]:
     """Visual triangles of a union of convex solids: every face of every solid, flat shaded.
 
-    Faces where two solids touch stay in the mesh; they are hidden inside and cost little. Faces that look
-    mostly up or down get the planar top-view mapping (as the caps of flat shapes); walls get (position along
-    the wall's main horizontal axis, height fraction).
+    Faces where two solids touch stay in the mesh; they are hidden inside and cost little. With a `texture`
+    (VIMA's meshed bases) faces that look mostly up or down take its planar projection and walls continue it;
+    without one, each solid is textured as a TinyRenderer box of its own extent (VIMA builds those bases of boxes).
     """
     allv = np.vstack([s.verts for s in solids])
-    lo, hi = allv.min(axis=0), allv.max(axis=0)
+    centre = (allv.min(axis=0)[:2] + allv.max(axis=0)[:2]) / 2
     tris = []
     for solid in solids:
+        lo, hi = solid.verts.min(axis=0), solid.verts.max(axis=0)
         for face in solid.faces:
             pts = solid.verts[list(face)]
             normal = np.zeros(3)
@@ -581,12 +691,14 @@ def _solids_visual(solids: list[_Solid]) -> list[tuple]:
                 normal += ((a[1] - b[1]) * (a[2] + b[2]), (a[2] - b[2]) * (a[0] + b[0]),
                            (a[0] - b[0]) * (a[1] + b[1]))
             normal /= np.linalg.norm(normal)
-            if abs(normal[2]) > 0.5:  # floors, decks and the bowl's flared inside: the top-view mapping
-                uv = _cap_uv(pts[:, :2], lo[:2], hi[:2])
+            axis = 1 if abs(normal[0]) >= abs(normal[1]) else 0  # a wall's main horizontal axis
+            if abs(normal[2]) > 0.5:  # floors, decks and the bowl's flared inside
+                uv = _BoxFaces.cap(pts[:, :2], lo[:2], hi[:2]) if texture is None else texture.cap(pts[:, :2], centre)
+            elif texture is None:
+                uv = _BoxFaces.wall((pts[:, axis] - lo[axis]) / (hi[axis] - lo[axis]),
+                                    (pts[:, 2] - lo[2]) / (hi[2] - lo[2]))
             else:
-                axis = 1 if abs(normal[0]) >= abs(normal[1]) else 0
-                uv = np.stack([(pts[:, axis] - lo[axis]) / (hi[axis] - lo[axis]),
-                               (pts[:, 2] - lo[2]) / (hi[2] - lo[2])], axis=1)
+                uv = texture.wall(pts[:, axis] - centre[axis], pts[:, 2] - allv[:, 2].min())
             for i in range(1, len(pts) - 1):
                 tris.append((pts[[0, i, i + 1]], uv[[0, i, i + 1]], normal))
     return tris
@@ -619,18 +731,17 @@ def _round_dish(radius_top: float, radius_bottom: float, height: float, wall: fl
 
 
 def _bowl(collision: bool) -> list[_Solid]:
-    """Round and shallow: 0.17 m across the rim, 0.04 m high, walls flaring out from a 0.12 m foot."""
-    return _round_dish(0.085, 0.06, 0.04, wall=0.005, floor=0.005, sectors=16 if collision else 32)
+    """Round: 0.2 m across the rim, 0.065 m high (VIMA's bowl), walls flaring out from a 0.14 m foot."""
+    return _round_dish(0.1, 0.07, 0.065, wall=0.005, floor=0.005, sectors=16 if collision else 32)
 
 
 def _pan(collision: bool) -> list[_Solid]:
-    """A 0.16 m dish, 0.03 m high, with a straight handle along +y (0.24 m overall, as VIMA's frying pan).
+    """A 0.17 m dish, 0.03 m high, with a straight handle along +x to 0.21 m from its centre (VIMA's frying pan).
 
-    The origin is the dish centre, so the bounding box spans y in [-0.08, 0.16].
-    """
+    The origin is the dish centre, so the bounding box spans x in [-0.085, 0.21]."""
     h = 0.03
-    solids = _round_dish(0.08, 0.072, h, wall=0.005, floor=0.004, sectors=16 if collision else 32)
-    solids.append(_box(-0.012, 0.074, 0.012, 0.16, h / 2 - 0.008, h / 2))  # handle, overlapping the rim
+    solids = _round_dish(0.085, 0.077, h, wall=0.005, floor=0.004, sectors=16 if collision else 32)
+    solids.append(_box(0.079, -0.01, 0.21, 0.01, h / 2 - 0.008, h / 2))  # handle, overlapping the rim
     return solids
 
 
@@ -669,32 +780,37 @@ def _square(collision: bool) -> list[_Solid]:
 
 
 def _pallet(collision: bool) -> list[_Solid]:
-    """0.21 x 0.175 x 0.035: five top slats (along y) on three stringers (along x) on three bottom boards."""
-    sx, sy, h = 0.21, 0.175, 0.035
-    board, gap, deck = 0.034, 0.01, 0.008
+    """0.21 x 0.176 x 0.026, as VIMA's: seven slats along y on top (the outer ones wider) with 12.5 mm gaps that
+    show the table, three thin stringers along x, the same slats again below."""
+    sx, sy, h = 0.21, 0.176, 0.026
+    deck, outer, inner, gap, stringer = 0.003, 0.024, 0.0175, 0.0125, 0.008
     z0, z1 = -h / 2, h / 2
+    widths = [outer] + [inner] * 5 + [outer]
     solids = []
-    for i in range(5):  # top deck; the 1 cm gaps between slats show the stringers below
-        x0 = -sx / 2 + i * (board + gap)
-        solids.append(_box(x0, -sy / 2, x0 + board, sy / 2, z1 - deck, z1))
-    for y in (-sy / 2 + 0.015, 0.0, sy / 2 - 0.015):  # stringers, 0.03 wide
-        solids.append(_box(-sx / 2, y - 0.015, sx / 2, y + 0.015, z0 + deck, z1 - deck))
-    for x in (-sx / 2 + board / 2, 0.0, sx / 2 - board / 2):  # bottom deck
-        solids.append(_box(x - board / 2, -sy / 2, x + board / 2, sy / 2, z0, z0 + deck))
+    x = -sx / 2
+    for w in widths:
+        solids.append(_box(x, -sy / 2, x + w, sy / 2, z1 - deck, z1))
+        solids.append(_box(x, -sy / 2, x + w, sy / 2, z0, z0 + deck))
+        x += w + gap
+    for y in (-sy / 2 + stringer / 2, 0.0, sy / 2 - stringer / 2):
+        solids.append(_box(-sx / 2, y - stringer / 2, sx / 2, y + stringer / 2, z0 + deck, z1 - deck))
     return solids
 
 
-def _three_sided_rectangle(collision: bool) -> list[_Solid]:
-    """The sweep zone: three 0.04 m bands on three sides of a 0.2 m square, OPEN TOWARD +y (as VIMA's).
+BAND = 0.04  # width of the bands of the square and the three-sided rectangle, at every size (VIMA's)
 
-    The origin is the centre of the 0.2 m centre-line square, so the box spans x in [-0.12, 0.12] and
-    y in [-0.12, 0.10]. VIMA gives the zone no collision at all; ours has flat 2 mm pieces, which a pushed
-    block rides over; make the body non-colliding to match VIMA exactly.
-    """
-    b, w, z = 0.1, 0.04, _FLAT / 2
+
+def _three_sided_rectangle(collision: bool, width: float = 0.2, depth: float = 0.2) -> list[_Solid]:
+    """The sweep zone: three bands, BAND wide, centred on three sides of a `width` (x) by `depth` (y) rectangle,
+    OPEN TOWARD +y (as VIMA's). Each band is as long as its side of the centre line, as VIMA's boxes.
+
+    The origin is the centre of the centre-line rectangle. VIMA gives the zone no collision at all; ours has flat
+    2 mm pieces, which the sweep tasks make non-colliding."""
+    bx, by, w, z = width / 2, depth / 2, BAND / 2, _FLAT / 2
     return [
-        _box(-b - w / 2, -b - w / 2, b + w / 2, -b + w / 2, -z, z),  # closed side at -y
-        _box(-b - w / 2, -b + w / 2, -b + w / 2, b, -z, z), _box(b - w / 2, -b + w / 2, b + w / 2, b, -z, z),
+        _box(-bx, -by - w, bx, -by + w, -z, z),  # closed side at -y
+        _box(-bx - w, -by + w, -bx + w, by, -z, z), _box(bx - w, -by + w, bx + w, by, -z, z),  # sides
+        _box(-bx - w, -by, -bx, -by + w, -z, z), _box(bx, -by, bx + w, -by + w, -z, z),  # where sides meet it
     ]
 
 
@@ -733,11 +849,13 @@ _PROFILE = {"block": "square-like", "shorter block": "square-like",
 def _geometry(name: str) -> _Geometry:
     if name in _SOLIDS:
         build = _SOLIDS[name][0]
-        return _Geometry(_solids_visual(build(False)), build(True))
+        return _Geometry(_solids_visual(build(False), None if name in _BOX_PIECES else _BASE_TEXTURE[name]),
+                         build(True))
     outline = _outline(name)
     visual, collision = _place_outline(outline, name)
     h = outline.height
-    return _Geometry(_extrude(visual, h), [_prism(poly, -h / 2, h / 2) for poly in collision])
+    texture = _kit_texture(name) if name in _DRAGGED else None
+    return _Geometry(_extrude(visual, h, texture), [_prism(poly, -h / 2, h / 2) for poly in collision])
 
 
 def _extent(geometry: _Geometry) -> tuple[float, float, float]:
@@ -843,6 +961,39 @@ def _spec(name: str) -> ShapeSpec:
     if name not in SHAPES:
         raise ValueError(f"unknown shape {name!r}; valid names: {', '.join(sorted(SHAPES))}")
     return SHAPES[name]
+
+
+# VIMA draws the three-sided rectangle's bands BAND wide at every size, so a scaled one gets a mesh of its own.
+_SIZED: dict[str, Callable[..., list[_Solid]]] = {"three-sided rectangle": _three_sided_rectangle}
+
+
+def sized_asset(name: str, scale: tuple[float, float, float]) -> tuple[ShapeAsset, tuple[float, float, float]]:
+    """The files of `name` drawn at `scale` (times its nominal size, per axis) and the meshScale to load them with.
+
+    Most shapes scale one mesh; those whose parts keep their width at every size (the three-sided rectangle's
+    bands) get a mesh made for that size, loaded unscaled in x and y. The returned spec's size is the real one.
+    """
+    scale = tuple(float(k) for k in scale)
+    if name not in _SIZED or (abs(scale[0] - 1) < 1e-9 and abs(scale[1] - 1) < 1e-9):
+        return shape_asset(name), scale
+    return _sized_asset(name, round(scale[0], 6), round(scale[1], 6)), (1.0, 1.0, scale[2])
+
+
+@cache
+def _sized_asset(name: str, kx: float, ky: float) -> ShapeAsset:
+    build = _SIZED[name]
+    width, depth = 0.2 * kx, 0.2 * ky  # the centre-line rectangle, 0.2 m square at scale 1
+    solids = build(False, width, depth)
+    geometry = _Geometry(_solids_visual(solids, None), build(True, width, depth))
+    spec = dataclasses.replace(SHAPES[name], size=_extent(geometry))
+    slug = f"{_slug(name)}_{kx:.6f}x{ky:.6f}"
+    folder = cache_dir()
+    visual, collision = folder / f"{slug}.obj", folder / f"{slug}_collision.obj"
+    if not (visual.exists() and collision.exists()):
+        folder.mkdir(parents=True, exist_ok=True)
+        _write_atomic(visual, _visual_obj(name, geometry.visual_triangles))
+        _write_atomic(collision, _collision_obj(name, geometry.pieces))
+    return ShapeAsset(spec, visual, collision)
 
 
 @cache

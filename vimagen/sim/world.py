@@ -27,10 +27,22 @@ WORKSPACE_CENTRE = (0.5, 0.0)
 TIME_STEP = 1.0 / 240.0
 PLANE_ID, TABLE_ID = 0, 1  # body ids after reset, also their segmentation values
 NO_OBJECT = 255  # segmentation value of pixels showing nothing (object assets' background)
+# VIMA loads its UR5 (id 2) and the end effector's bodies (suction base and head, or the spatula) before the task's
+# objects, so those start at id 5 (suction) or 4 (spatula). We hold the same ids with empty bodies: no collision,
+# no visual, so they cost nothing and show nowhere, but every object id (and segmentation value) is VIMA's.
+ROBOT_BODIES = {"suction": 3, "spatula": 2}
+FIRST_OBJECT_ID = {ee: TABLE_ID + 1 + n for ee, n in ROBOT_BODIES.items()}
+
+ASSET_YAW = math.pi / 2  # object prompt assets show the object turned this far from its yaw-0 pose
 
 _TABLE_RGBA = (0.2, 0.2, 0.2, 1.0)
-_LIGHT = dict(lightDirection=(1.0, 0.4, 2.0), lightAmbientCoeff=0.6, lightDiffuseCoeff=0.45,
-              lightSpecularCoeff=0.05, shadow=0)
+# VIMA's plane has only a collision box, which TinyRenderer draws in its default white: the floor beyond the table
+# shows light grey (239 under the default light, every pixel alike: it is flat and evenly lit) with segmentation id
+# 0. Rasterizing a floor that covers a third of the front image costs about half a frame more, so ours is invisible
+# and the pixels that show nothing are painted as VIMA's floor looks (byte for byte the same image).
+FLOOR_RGB = (239, 239, 239)
+# Lighting: VIMA passes no light arguments, so TinyRenderer's defaults light its images. We pass none either, and
+# never may: a client keeps the last light arguments any call gave it.
 
 
 @dataclass
@@ -53,7 +65,11 @@ class World:
         self.reset()
 
     # ---------------------------------------------------------------- scene
-    def reset(self) -> None:
+    def reset(self, end_effector: str = "suction") -> None:
+        """Empty the scene: plane, table and the robot's (empty) bodies, so objects get VIMA's ids from
+        ``FIRST_OBJECT_ID[end_effector]`` on."""
+        if end_effector not in ROBOT_BODIES:
+            raise ValueError(f"unknown end effector {end_effector!r}; expected one of {tuple(ROBOT_BODIES)}")
         bc = self.bc
         bc.resetSimulation()
         bc.setGravity(0, 0, -9.8)
@@ -61,7 +77,6 @@ class World:
         bc.setPhysicsEngineParameter(numSolverIterations=20, deterministicOverlappingPairs=1)
         self.bodies.clear()
         self._textures.clear()
-        # As in VIMA the plane has no visual: beyond the workspace the images show white (segmentation 255).
         plane = bc.createMultiBody(
             0, bc.createCollisionShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01)),
             bc.createVisualShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01), rgbaColor=(1, 1, 1, 0)), (0, 0, -0.0115))
@@ -73,6 +88,9 @@ class World:
         assert (plane, table) == (PLANE_ID, TABLE_ID)
         for body in (plane, table):
             bc.changeDynamics(body, -1, lateralFriction=0.6, restitution=0.0)
+        for _ in range(ROBOT_BODIES[end_effector]):
+            bc.createMultiBody(0, -1, -1, (0, 0, 0))
+        self.end_effector = end_effector
 
     def _texture(self, name: str) -> int:
         if name not in self._textures:
@@ -86,17 +104,17 @@ class World:
 
         `scale` multiplies the shape's nominal size per axis. Bases and sweep parts are fixed unless told.
         """
-        asset = shapes.shape_asset(shape)
-        scale3 = (scale,) * 3 if np.isscalar(scale) else tuple(scale)
-        size = tuple(float(s * k) for s, k in zip(asset.spec.size, scale3))
+        scale3 = tuple(float(k) for k in ((scale,) * 3 if np.isscalar(scale) else scale))
+        asset, mesh_scale = shapes.sized_asset(shape, scale3)
+        size = tuple(float(s * k) for s, k in zip(asset.spec.size, mesh_scale))
         if len(position) == 2:
             position = (position[0], position[1], size[2] / 2)
         if fixed is None:
             fixed = asset.spec.mass == 0.0
         mass = 0.0 if fixed else (asset.spec.mass or 0.1)
         bc = self.bc
-        col = bc.createCollisionShape(p.GEOM_MESH, fileName=str(asset.collision_path), meshScale=scale3)
-        vis = bc.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=scale3)
+        col = bc.createCollisionShape(p.GEOM_MESH, fileName=str(asset.collision_path), meshScale=mesh_scale)
+        vis = bc.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=mesh_scale)
         body = bc.createMultiBody(mass, col, vis, position, yaw_quaternion(yaw))
         bc.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1), textureUniqueId=self._texture(texture))
         bc.changeDynamics(body, -1, lateralFriction=0.6, spinningFriction=0.002, rollingFriction=0.0001,
@@ -212,7 +230,7 @@ class World:
 
     # ------------------------------------------------------------ rendering
     def render(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-        return _render(self.bc, camera)
+        return _render(self.bc, camera, floor=True)
 
     def observe(self) -> Observation:
         rgb_f, seg_f = self.render(CAMERAS["front"])
@@ -221,7 +239,9 @@ class World:
 
     def render_object_asset(self, info: ObjectInfo, display_scale: float = 1.0, texture: str | None = None,
                             scale: tuple[float, float, float] | None = None) -> Observation:
-        """The object alone, centred in the workspace at yaw 0, on white, seen by both cameras.
+        """The object alone on white, seen by both cameras, as VIMA draws it: at the workspace centre, turned +90
+        degrees from its yaw-0 pose, its mesh origin at the table's height (VIMA loads it at z = 0: kit shapes have
+        their origin on their bottom face, boxes and bases at their centre).
 
         `display_scale` enlarges it in the picture (tiny objects such as the sweeps' small blocks); `texture` and
         `scale` show it in another texture (e.g. the neutral grey) or size than its own."""
@@ -245,10 +265,11 @@ class World:
             self._studio = _connect()
         st = self._studio
         st.resetSimulation()
-        asset = shapes.shape_asset(shape)
-        vis = st.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=scale3)
-        height = asset.spec.size[2] * scale3[2]
-        body = st.createMultiBody(0, -1, vis, (WORKSPACE_CENTRE[0], WORKSPACE_CENTRE[1], height / 2))
+        asset, mesh_scale = shapes.sized_asset(shape, scale3)
+        vis = st.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=mesh_scale)
+        z = asset.spec.size[2] * mesh_scale[2] / 2 if asset.spec.category == "dragged" else 0.0
+        body = st.createMultiBody(0, -1, vis, (WORKSPACE_CENTRE[0], WORKSPACE_CENTRE[1], z),
+                                  yaw_quaternion(ASSET_YAW))
         st.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1),
                              textureUniqueId=st.loadTexture(str(textures.texture_path(texture))))
         return tuple(_LoneView.crop(*_render(st, cam), body) for cam in (CAMERAS["front"], CAMERAS["top"]))
@@ -265,12 +286,16 @@ def _connect() -> BulletClient:
         return BulletClient(connection_mode=p.DIRECT)
 
 
-def _render(bc: BulletClient, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+def _render(bc: BulletClient, camera: Camera, floor: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """RGB and uint8 segmentation; with `floor`, pixels that show nothing show VIMA's floor (grey, id 0)."""
     _, _, rgba, _, seg = bc.getCameraImage(WIDTH, HEIGHT, camera.view_matrix, camera.projection_matrix,
-                                           renderer=p.ER_TINY_RENDERER, **_LIGHT)
+                                           renderer=p.ER_TINY_RENDERER)
     rgb = np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(HEIGHT, WIDTH, 4)[:, :, :3])
     seg = np.asarray(seg, dtype=np.int32).reshape(HEIGHT, WIDTH)
-    segm = np.where(seg < 0, NO_OBJECT, seg & ((1 << 24) - 1)).astype(np.uint8)
+    empty = seg < 0
+    if floor:
+        rgb[empty] = FLOOR_RGB
+    segm = np.where(empty, PLANE_ID if floor else NO_OBJECT, seg & ((1 << 24) - 1)).astype(np.uint8)
     return rgb, segm
 
 

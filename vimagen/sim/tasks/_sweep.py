@@ -17,7 +17,7 @@ from vimagen.sim.tasks.base import SceneError, Task
 from vimagen.sim.world import X_BOUNDS, Y_BOUNDS
 
 DET_COUNT = {"any": 1, "one": 1, "two": 2, "three": 3}
-SWEPT_SCALE_IN_PROMPT = 4.0  # a 3 cm block is a few pixels wide; its prompt image shows it enlarged
+SWEPT_SCALE_IN_PROMPT = 7.0  # a 3 cm block is a few pixels wide; VIMA's prompt image shows it 7 times larger
 BORN_CORNERS = ((0.57, -0.22), (0.58, 0.03))  # the two squares the block piles are scattered over
 FLAT = 0.002  # height of the flat rectangle and line (m)
 RECTANGLE_SIZE = 0.2  # centre-line square of the three-sided rectangle at scale 1
@@ -76,8 +76,9 @@ class SweepTask(Task):
         scale[long_axis] = length / spec.size[long_axis]
         scale[1 - long_axis] = width / spec.size[1 - long_axis]
         self.line_box = (xy[0] - width / 2, xy[0] + width / 2, xy[1] - length / 2, xy[1] + length / 2)
-        return self.world.add_object("line", texture, (*xy, FLAT / 2), yaw=0.0 if long_axis == 1 else math.pi / 2,
-                                     scale=tuple(scale), role="constraint")
+        # 1 mm above the rectangle, so that where they cross the line shows on top (as VIMA's does)
+        return self.world.add_object("line", texture, (*xy, FLAT / 2 + 0.001),
+                                     yaw=0.0 if long_axis == 1 else math.pi / 2, scale=tuple(scale), role="constraint")
 
     def _scatter(self, count: int, texture: str, corner, spread: float, role: str) -> list[ObjectInfo]:
         placed: list[ObjectInfo] = []
