@@ -81,7 +81,7 @@ def _value(img):
     return img.astype(np.float64).max(axis=-1)
 
 
-@pytest.mark.parametrize("name", tx.DARKENABLE_TEXTURES)
+@pytest.mark.parametrize("name", [n for n in tx.DARKENABLE_TEXTURES if n not in tx.SWIRLS])
 def test_dark_variant_lowers_hsv_value_by_0_3(name):
     light, dark = tx.texture_image(name), tx.texture_image(tx.dark_name(name))
     drop = _value(light) - _value(dark)
@@ -92,6 +92,17 @@ def test_dark_variant_lowers_hsv_value_by_0_3(name):
     hsv_d = cv2.cvtColor(dark, cv2.COLOR_RGB2HSV).astype(int)
     if name in tx.PLAIN_COLOURS:  # hue and saturation kept
         assert abs(hsv_l[0, 0, 0] - hsv_d[0, 0, 0]) <= 2 and abs(hsv_l[0, 0, 1] - hsv_d[0, 0, 1]) <= 3
+
+
+@pytest.mark.parametrize("name", tx.SWIRLS)
+def test_dark_swirl_darkens_its_colour_and_keeps_its_white(name):
+    light, dark = tx.texture_image(name), tx.texture_image(tx.dark_name(name))
+    white = (light == 255).all(axis=-1)
+    colour = np.array(tx.PLAIN_COLOURS[name.removesuffix(" swirl")], np.uint8)
+    arm = (light == colour).all(axis=-1)
+    assert 0.4 < white.mean() < 0.5 and 0.45 < arm.mean() < 0.55
+    assert (dark[white] == 255).all()
+    assert (dark[arm] == tx.texture_image("dark " + name.removesuffix(" swirl"))[0, 0]).all()
 
 
 def test_dark_red_matches_vima_formula():
@@ -136,3 +147,53 @@ def test_contact_sheet(tmp_path):
     sheet = tx.contact_sheet(names)
     assert sheet.ndim == 3 and sheet.shape[2] == 3 and sheet.dtype == np.uint8
     assert cv2.imwrite(str(tmp_path / "sheet.png"), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+
+
+def _share_of(img, rgb):
+    return (img == np.array(rgb, np.uint8)).all(axis=-1).mean()
+
+
+@pytest.mark.parametrize("name", tx.POLKA_DOT_PAIRS)
+def test_polka_dot_pair_is_dots_of_the_first_colour_on_the_second(name):
+    first, second = (tx.PLAIN_COLOURS[c] for c in name.removesuffix(" polka dot").split(" and "))
+    img = tx.texture_image(name)
+    ground, dots = _share_of(img, second), _share_of(img, first)
+    assert ground > 0.7 and 0.12 < dots < 0.22  # few large dots: about a fifth of the area
+    n_dots, _ = cv2.connectedComponents((img == np.array(first, np.uint8)).all(axis=-1).astype(np.uint8))
+    assert 10 <= n_dots - 1 <= 30  # dots cut by the tile border count twice
+
+
+def test_plain_polka_dot_is_black_dots_on_white():
+    img = tx.texture_image("polka dot")
+    assert _share_of(img, (255, 255, 255)) > 0.75 and 0.12 < (img.max(axis=-1) < 20).mean() < 0.22
+
+
+@pytest.mark.parametrize("name", tx.STRIPES)
+def test_stripes_are_wide_straight_bands_along_v(name):
+    first, second = (np.array(tx.PLAIN_COLOURS[c], np.uint8) for c in name.removesuffix(" stripe").split(" and "))
+    img = tx.texture_image(name)
+    assert (img == img[:1]).all()  # every row alike: the bands run along v
+    row = img[0]
+    assert (row[0] == second).all() and (row[-1] == second).all() and (row[64] == first).all()
+    changes = np.count_nonzero(np.abs(np.diff(row.astype(int), axis=0)).sum(axis=1))
+    assert changes <= 2 * (tx.STRIPE_BANDS - 1)  # bands at most one antialiased texel apart
+    assert 0.4 < (np.abs(row.astype(int) - first).sum(axis=1) < 3).mean() < 0.5
+
+
+@pytest.mark.parametrize(
+    "name, lo, hi",
+    [("plastic", (205, 205, 205), (240, 240, 240)), ("checkerboard", (115, 115, 105), (150, 145, 135)),
+     ("tiles", (120, 120, 110), (150, 150, 140)), ("granite", (160, 175, 170), (195, 205, 200)),
+     ("polka dot", (195, 195, 195), (225, 225, 225)), ("tiger", (120, 75, 10), (155, 105, 30)),
+     ("rainbow", (0, 150, 120), (40, 190, 160)), ("magma", (50, 10, 0), (90, 30, 15))],
+)  # fmt: skip
+def test_picture_means_are_vima_like(name, lo, hi):
+    mean = tx.texture_image(name).reshape(-1, 3).mean(axis=0)
+    assert (mean >= lo).all() and (mean <= hi).all(), mean
+
+
+def test_checkerboard_is_three_large_squares_across():
+    grey = tx.texture_image("checkerboard").astype(float).mean(axis=-1)
+    centres = [grey[int((i + 0.5) * 128 / 3), int((j + 0.5) * 128 / 3)] for i in range(3) for j in range(3)]
+    light = np.array(centres).reshape(3, 3) > 130
+    assert (light == (np.add.outer(range(3), range(3)) % 2 == 0)).all()

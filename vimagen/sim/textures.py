@@ -176,6 +176,11 @@ def _smoothstep(lo: float, hi: float, x: np.ndarray) -> np.ndarray:
     return t * t * (3.0 - 2.0 * t)
 
 
+def _share(x: np.ndarray, share: float, soft: float = 0.02) -> np.ndarray:
+    """Soft mask of the ``share`` of texels where ``x`` is largest (a quantile threshold, so the area is exact)."""
+    return _smoothstep(0.0, soft, x - np.quantile(x, 1.0 - share))
+
+
 def _rgb(name: str) -> np.ndarray:
     return np.array(PLAIN_COLOURS[name], dtype=np.float64)
 
@@ -185,25 +190,29 @@ def _rgb_image(rgb) -> np.ndarray:
     return np.broadcast_to(np.asarray(rgb, np.float64), (SIZE, SIZE, 3)).copy()
 
 
-def _dots(period: float, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Dots at the centre and corners of each lattice cell; seamless when SIZE / period is whole.
+def _staggered_lattice(columns: int, rows: int, supersample: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample, the distance to the nearest point of a staggered lattice (odd rows shifted by half a column)
+    and that point's index (row * columns + column). Indices wrap, so the lattice is seamless for even ``rows``."""
+    x, y = _grid(supersample)
+    dx, dy = SIZE / columns, SIZE / rows
+    best_d = np.full(x.shape, np.inf)
+    best_i = np.zeros(x.shape, int)
+    for shift in (-1, 0, 1):  # the nearest point lies in this texel's row or a neighbouring one
+        row = np.floor(y / dy) + shift
+        col = np.round(x / dx - 0.5 - 0.5 * (row % 2))
+        d = np.hypot(x - (col + 0.5 + 0.5 * (row % 2)) * dx, y - (row + 0.5) * dy)
+        closer = d < best_d
+        best_d = np.where(closer, d, best_d)
+        best_i = np.where(closer, (row % rows) * columns + col % columns, best_i).astype(int)
+    return best_d, best_i
 
-    Returns the antialiased dot mask and, per texel, the nearest dot's lattice index (i, j) with corner dots
-    offset by the number of cells so both sub-lattices get distinct indices.
-    """
-    x, y = _grid(4)
-    u, v = x / period, y / period
-    d_centre = np.hypot(u % 1 - 0.5, v % 1 - 0.5)
-    d_corner = np.hypot((u + 0.5) % 1 - 0.5, (v + 0.5) % 1 - 0.5)
-    cells = round(SIZE / period)
-    corner = d_corner < d_centre
-    i = np.where(corner, np.floor(u + 0.5) % cells + cells, np.floor(u) % cells).astype(int)
-    j = np.where(corner, np.floor(v + 0.5) % cells, np.floor(v) % cells).astype(int)
-    mask = _antialias(np.minimum(d_centre, d_corner) * period < radius)
-    return mask, i[::4, ::4], j[::4, ::4]
+
+def _staggered_dots(columns: int, rows: int, radius: float) -> np.ndarray:
+    """Antialiased mask of round dots of ``radius`` texels on a staggered lattice."""
+    return _antialias(_staggered_lattice(columns, rows)[0] < radius)
 
 
-def _teardrop(centre, length: float, angle: float, bend: float, n: int = 64) -> np.ndarray:
+def _teardrop(centre, length: float, angle: float, bend: float, n: int = 48) -> np.ndarray:
     """Polygon of a paisley teardrop: round head at ``centre``, curled tail pointing along ``angle``."""
     t = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     px = np.cos(t)  # tip at +1, round head at -1
@@ -214,8 +223,18 @@ def _teardrop(centre, length: float, angle: float, bend: float, n: int = 64) -> 
     return np.stack([centre[0] + c * px - s * py, centre[1] + s * px + c * py], axis=1)
 
 
+def _wrapped(centre) -> list[np.ndarray]:
+    """The nine copies of a point that make a motif near the border continue across it (seamless tiles)."""
+    return [np.asarray(centre, np.float64) + (ox, oy) for ox in (-SIZE, 0, SIZE) for oy in (-SIZE, 0, SIZE)]
+
+
 # ---------------------------------------------------------------------------------------------------------
-# Families: each returns a float (SIZE, SIZE, 3) RGB image in 0..255
+# Families: each returns a float (SIZE, SIZE, 3) RGB image in 0..255.
+#
+# A tile is mapped once over an object's top (see shapes.py), so it is drawn at the scale VIMA-Bench's objects
+# show their texture: VIMA's meshes give the top face a third to a half of each texture image, so a VIMA pattern
+# with 20 stripes or 8 checker squares across the image shows some 7 stripes or 3 squares on an object. Colours
+# and area shares are those of VIMA-Bench's top views (vimabench-measured.json), not of its whole image files.
 
 
 def _plain(colour: str) -> np.ndarray:
@@ -223,155 +242,194 @@ def _plain(colour: str) -> np.ndarray:
     return _rgb_image(PLAIN_COLOURS[colour])
 
 
+STRIPE_BANDS = 7  # wide bands across the object, as VIMA's show: c2, c1, c2, ..., c2
+STRIPE_FIRST_SHARE = 0.42  # of the tile; VIMA's top views show a little less of the first colour than the second
+
+
 def _stripe(c1: str, c2: str) -> np.ndarray:
-    """Diagonal bands alternating c1 and c2, six bands across the tile."""
-    x, y = _grid(4)
-    band = np.floor((x + y) * 6 / SIZE) % 2
-    return _mix(_rgb(c1), _rgb(c2), _antialias(band))
+    """Straight bands along the object's own v axis (vertical in the top view at yaw 0), c2 at both edges."""
+    x, _ = _grid(4)
+    n1 = STRIPE_BANDS // 2
+    w1, w2 = STRIPE_FIRST_SHARE * SIZE / n1, (1.0 - STRIPE_FIRST_SHARE) * SIZE / (n1 + 1)
+    first = ((x - w2) % (w1 + w2) < w1) & (x < SIZE - w2)
+    return _mix(_rgb(c2), _rgb(c1), _antialias(first))
+
+
+POLKA_DOT_LATTICE = (4, 4, 8.0)  # columns, rows, radius in texels: few large dots covering a fifth of the ground
 
 
 def _polka_pair(c1: str, c2: str) -> np.ndarray:
-    """Dots of c2 on a c1 ground."""
-    mask, _, _ = _dots(SIZE / 3, 10.0)
-    return _mix(_rgb(c1), _rgb(c2), mask)
+    """Dots of c1 on a c2 ground: VIMA's "red and yellow polka dot" is red dots on yellow."""
+    return _mix(_rgb(c2), _rgb(c1), _staggered_dots(*POLKA_DOT_LATTICE))
 
 
-def _swirl(colour: str, rng: np.random.Generator) -> np.ndarray:
-    """A two-armed spiral of the colour and near-white, marbled by noise."""
-    x, y = _grid()
+def _polka_multi(rng: np.random.Generator) -> np.ndarray:
+    """VIMA's plain "polka dot": near-black dots on white (the name says no colour)."""
+    return _mix(WHITE, np.array([10.0, 10.0, 10.0]), _staggered_dots(*POLKA_DOT_LATTICE))
+
+
+SWIRL_ARMS = 8  # pinwheel arms of the colour, as many of white between them
+SWIRL_COLOUR_SHARE = 0.52
+
+
+def _swirl(colour: str, rng: np.random.Generator, dark: bool = False) -> np.ndarray:
+    """A pinwheel centred on the tile: wide curved bands of the colour and white. A dark swirl darkens only the
+    coloured bands (VIMA's dark swirls keep their white)."""
+    x, y = _grid(4)
     dx, dy = x - SIZE / 2, y - SIZE / 2
     r, theta = np.hypot(dx, dy), np.arctan2(dy, dx)
-    phase = 2 * theta + 2 * np.pi * r / 26.0 + 2.5 * _noise(rng, 3)
-    t = _smoothstep(-0.35, 0.35, np.sin(phase))
-    pale = _mix(_rgb(colour), WHITE, 0.85)
-    return _mix(_rgb(colour), pale, t)
+    phase = (SWIRL_ARMS * (theta + r / 40.0) / (2 * np.pi)) % 1.0  # arms curl by ~1.6 rad out to the edge
+    arm = _antialias(phase < SWIRL_COLOUR_SHARE)
+    rgb = _rgb(colour)
+    if dark:
+        rgb = _darken(rgb[None, None]).astype(np.float64)[0, 0]
+    return _mix(WHITE, rgb, arm)
+
+
+PAISLEY_PRINT = np.array([250.0, 248.0, 246.0])  # the print's white, on cloth
+
+
+def _paisley_ground(colour: str) -> np.ndarray:
+    """The dyed ground of a paisley: the colour a little greyed, as VIMA's paisley prints are."""
+    return 0.85 * _rgb(colour) + 0.15 * 168.0
+
+
+PAISLEY_CELLS = 8  # motifs per side: a fine print, a few pixels per motif at the rendered size
 
 
 def _paisley(colour: str, rng: np.random.Generator) -> np.ndarray:
-    """Teardrop motifs of the colour (solid drop, pale inner drop, eye dot) on a light ground of its hue."""
-    k = 4  # supersampling: draw at 4x, then average down
-    canvas = np.zeros((SIZE * k, SIZE * k), np.uint8)  # 0 ground, 110 inner tint, 255 colour
-    period = SIZE / 2
-    motifs = []
-    for row in range(2):
-        for col in range(2):
-            centre = ((col + 0.25 + 0.5 * (row % 2)) * period, (row + 0.5) * period)
-            angle = (col + row) * np.pi + rng.uniform(-0.6, 0.6)  # neighbours point opposite ways
-            motifs.append((np.array(centre), angle, rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 0.8)))
-    for centre0, angle, bend in motifs:
-        back = np.array([np.cos(angle), np.sin(angle)]) * -9.0  # the eye sits in the round head
-        for offset in [(ox, oy) for ox in (-SIZE, 0, SIZE) for oy in (-SIZE, 0, SIZE)]:  # wrapped copies tile
-            centre = centre0 + offset
-            for length, value in ((62.0, 255), (40.0, 110)):
-                poly = _teardrop(centre, length, angle, bend)
-                cv2.fillPoly(canvas, [np.round(poly * k).astype(np.int32)], value)
-            cv2.circle(canvas, tuple(np.round((centre + back) * k).astype(int).tolist()), 5 * k, 255, -1)
-    return _mix(_mix(_rgb(colour), WHITE, 0.8), _rgb(colour), _antialias(canvas / 255.0))
+    """A fine white print on the dyed ground: small teardrops (with a ground-coloured inner drop and an eye),
+    five-petal flowers and dots, jittered on an 8 x 8 grid, covering about a third of the area."""
+    k = 4
+    canvas = np.zeros((SIZE * k, SIZE * k), np.uint8)  # 255 print, 0 ground
+    step = SIZE / PAISLEY_CELLS
+
+    def disc(c, r):
+        cv2.circle(canvas, tuple(np.round(c * k).astype(int).tolist()), int(round(r * k)), 255, -1)
+
+    for row in range(PAISLEY_CELLS):
+        for col in range(PAISLEY_CELLS):
+            centre = np.array([(col + 0.5) * step, (row + 0.5) * step]) + rng.uniform(-0.2, 0.2, 2) * step
+            angle, kind = rng.uniform(0, 2 * np.pi), rng.random()
+            length, bend = rng.uniform(0.95, 1.2) * step, rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 0.8)
+            spots = rng.uniform(0, 2 * np.pi, 2)
+            for c in _wrapped(centre):
+                if kind < 0.6:  # teardrop
+                    cv2.fillPoly(canvas, [np.round(_teardrop(c, length, angle, bend) * k).astype(np.int32)], 255)
+                    inner = _teardrop(c, 0.55 * length, angle, bend)
+                    cv2.fillPoly(canvas, [np.round(inner * k).astype(np.int32)], 0)
+                    disc(c - 0.22 * length * np.array([np.cos(angle), np.sin(angle)]), 0.09 * step)
+                else:  # flower: five petals round a centre
+                    for a in angle + np.arange(5) * 2 * np.pi / 5:
+                        disc(c + 0.2 * step * np.array([np.cos(a), np.sin(a)]), 0.15 * step)
+                for a in spots:  # filler dots between motifs
+                    disc(c + 0.55 * step * np.array([np.cos(a), np.sin(a)]), 0.07 * step)
+    return _mix(_paisley_ground(colour), PAISLEY_PRINT, _antialias(canvas / 255.0))
 
 
 def _brick(rng: np.random.Generator) -> np.ndarray:
-    """Running-bond red bricks (six courses, three bricks each) with light mortar joints."""
-    rows, per_row, joint = 6, 3, 3.0
+    """Running-bond salmon-red bricks (six courses of two) with light mortar joints."""
+    rows, per_row, joint = 6, 2, 3.0
     h, w = SIZE / rows, SIZE / per_row
     x, y = _grid(4)
     row = np.floor(y / h).astype(int)
     xs = x + (row % 2) * w / 2
     col = (np.floor(xs / w) % per_row).astype(int)
     mortar = _antialias(((y % h) < joint) | ((xs % w) < joint))
-    shade = rng.normal(1.0, 0.08, size=(rows, per_row))[row, col][::4, ::4]
-    grain = 0.85 + 0.3 * _noise(rng, 20)
-    brick = _rgb_image((160, 68, 48)) * (shade * grain)[..., None]
-    return _mix(brick, np.array([205.0, 200.0, 190.0]), mortar)
+    shade = rng.normal(1.0, 0.05, size=(rows, per_row))[row, col][::4, ::4]
+    grain = 0.92 + 0.16 * _noise(rng, 24)
+    brick = _rgb_image((186, 117, 99)) * (shade * grain)[..., None]
+    return _mix(brick, np.array([190.0, 168.0, 152.0]), mortar)
 
 
 def _tiles(rng: np.random.Generator) -> np.ndarray:
-    """A 4 x 4 grid of glazed cream tiles with grey grout."""
-    n, grout = 4, 3.0
-    x, y = _grid(4)
-    s = SIZE / n
-    joint = _antialias(((x % s) < grout) | ((y % s) < grout))
-    shade = rng.normal(1.0, 0.03, size=(n, n))
-    tile_shade = shade[(np.floor(y / s) % n).astype(int), (np.floor(x / s) % n).astype(int)][::4, ::4]
-    gloss = 0.95 + 0.08 * _noise(rng, 4)
-    tile = _rgb_image((228, 222, 205)) * (tile_shade * gloss)[..., None]
-    return _mix(tile, np.array([120.0, 118.0, 112.0]), joint)
+    """Round mosaic tiles on a staggered lattice (five across, six rows) in three muted colours, dark grout."""
+    columns, rows, radius = 5, 6, 11.0
+    palette = np.array([(122.0, 137.0, 139.0), (171.0, 145.0, 138.0), (174.0, 186.0, 174.0)])
+    _, index = _staggered_lattice(columns, rows, supersample=1)
+    colour = palette[rng.integers(0, len(palette), size=rows * columns)][index]
+    tile = colour * (0.94 + 0.12 * _noise(rng, 20))[..., None]
+    grout = _rgb_image((84.0, 80.0, 72.0)) * (0.85 + 0.3 * _noise(rng, 30))[..., None]
+    return _mix(grout, tile, _staggered_dots(columns, rows, radius))
 
 
 def _wooden(rng: np.random.Generator) -> np.ndarray:
-    """Light wood: dark growth rings running along x, bent by noise, over fine streaks."""
-    _, y = _grid()
-    rings = (7 * y / SIZE + 0.9 * _noise(rng, 2)) % 1.0
-    late = _smoothstep(0.55, 0.95, rings) * 0.75  # dark late wood closing each ring
-    streaks = 0.45 * _noise(rng, 1.5, 40)  # long thin streaks along x
-    return _mix(
-        np.array([228.0, 192.0, 142.0]), np.array([150.0, 98.0, 52.0]), np.clip(late + streaks - 0.1, 0, 1)
-    )
+    """Light wood boards along v, each of its own shade, with fine streaks of grain and thin joints."""
+    boards = 4
+    x, y = _grid()
+    board = np.floor(x / (SIZE / boards)).astype(int) % boards
+    shade = rng.normal(1.0, 0.035, size=boards)[board]
+    grain = _noise(rng, 28, 1.5)  # streaks: fine across the board, long along it
+    wood = _mix(np.array([226.0, 186.0, 140.0]), np.array([200.0, 150.0, 98.0]), _smoothstep(0.3, 0.8, grain))
+    joint = _smoothstep(0.7, 0.0, np.abs((x % (SIZE / boards)) - 0.5))  # a dark line where boards meet
+    return _mix(wood * shade[..., None], np.array([170.0, 128.0, 84.0]), joint)
 
 
 def _granite(rng: np.random.Generator) -> np.ndarray:
-    """Grey stone speckled with black, white and pink grains a few texels wide."""
-    img = _rgb_image((140, 138, 136)) * (0.85 + 0.3 * _noise(rng, 12))[..., None]
-    for rgb, share in (((35, 35, 38), 0.18), ((235, 233, 230), 0.12), ((190, 150, 140), 0.10)):
-        grains = _noise(rng, 30)
-        img = _mix(
-            img, np.array(rgb, np.float64), _smoothstep(0.0, 0.03, grains - np.quantile(grains, 1 - share))
-        )
+    """Pale green-grey stone, mottled, with grey grains and dark blue-black specks a few texels wide."""
+    img = _mix(np.array([199.0, 211.0, 205.0]), np.array([172.0, 185.0, 182.0]), _noise(rng, 6))
+    for rgb, share in (((136, 148, 151), 0.12), ((72, 80, 90), 0.06)):
+        grains = _noise(rng, 34) + 0.4 * _noise(rng, 5)  # grains gather in clouds
+        img = _mix(img, np.array(rgb, np.float64), _share(grains, share))
     return img
 
 
 def _plastic(rng: np.random.Generator) -> np.ndarray:
-    """Glossy magenta plastic: a smooth saturated colour with soft, slightly noisy shading."""
-    light = 0.9 + 0.2 * _noise(rng, 1.5) + 0.02 * (_noise(rng, 40) - 0.5)
-    return _rgb_image((214, 38, 150)) * light[..., None]
+    """Crumpled white-grey plastic film: flat facets of slightly different grey, thin bright and dark creases."""
+    x, y = _grid()
+    seeds = rng.uniform(0, SIZE, size=(22, 2))
+    dx = np.abs(x[None] - seeds[:, 0, None, None])
+    dy = np.abs(y[None] - seeds[:, 1, None, None])
+    d = np.hypot(np.minimum(dx, SIZE - dx), np.minimum(dy, SIZE - dy))  # distances on the torus: seamless
+    order = np.argsort(d, axis=0)
+    nearest = order[0]
+    d_sorted = np.take_along_axis(d, order[:2], axis=0)
+    facet = rng.normal(0.0, 5.5, size=len(seeds))[nearest]
+    crease = np.exp(-(d_sorted[1] - d_sorted[0]) / 0.8)
+    bright = rng.random(len(seeds))[nearest] < 0.5  # a crease is a ridge (bright) or a fold (dark)
+    grey = 224.0 + facet + np.where(bright, 20.0, -16.0) * crease
+    return np.repeat(grey[..., None], 3, axis=2) - np.array([0.0, 1.0, 1.0])
 
 
-def _polka_multi(rng: np.random.Generator) -> np.ndarray:
-    """Dots of mixed colours on white."""
-    mask, i, j = _dots(SIZE / 3, 10.0)
-    palette = np.array(
-        [PLAIN_COLOURS[c] for c in ("red", "yellow", "green", "blue", "purple", "orange", "cyan")]
-    )
-    colour_of_dot = palette[rng.integers(0, len(palette), size=(6, 3))]
-    return _mix(WHITE, colour_of_dot[i, j].astype(np.float64), mask)
-
-
-def _checkerboard() -> np.ndarray:
-    """Black and white squares, six across."""
+def _checkerboard(rng: np.random.Generator) -> np.ndarray:
+    """Three by three large squares of pale grey marble (at the corners) and dark slate, veined by noise."""
     x, y = _grid(4)
-    white = (np.floor(x * 6 / SIZE) + np.floor(y * 6 / SIZE)) % 2
-    return _mix(BLACK, WHITE, _antialias(white))
+    light = _antialias((np.floor(x * 3 / SIZE) + np.floor(y * 3 / SIZE)) % 2 == 0)
+    veins = np.abs(_noise(rng, 5) - 0.5)  # marble: thin lines where the noise crosses its middle
+    marble = _mix(np.array([192.0, 186.0, 171.0]), np.array([150.0, 145.0, 134.0]), _smoothstep(0.04, 0.0, veins))
+    slate = _rgb_image((78.0, 77.0, 73.0)) * (0.9 + 0.2 * _noise(rng, 12))[..., None]
+    return _mix(slate, marble, light)
 
 
 def _tiger(rng: np.random.Generator) -> np.ndarray:
-    """Orange fur with five wavy black stripes of varying width."""
+    """Orange fur with some eight wavy near-black stripes across, running along v, tapering, brown at the edges."""
     x, _ = _grid()
-    fur = _mix(np.array([232.0, 122.0, 28.0]), np.array([250.0, 178.0, 88.0]), _noise(rng, 3))
-    s = np.sin(2 * np.pi * (5 * x / SIZE + 0.9 * _noise(rng, 2.5)))
-    stripe = _smoothstep(-0.08, 0.08, s - (0.2 + 0.6 * _noise(rng, 4)))
-    return _mix(fur, np.array([20.0, 14.0, 10.0]), stripe)
+    fur = _mix(np.array([228.0, 156.0, 38.0]), np.array([206.0, 134.0, 30.0]), _noise(rng, 3))
+    s = np.sin(2 * np.pi * (8 * x / SIZE + 0.8 * _noise(rng, 1.2, 2.5)))
+    width = -0.12 + 0.75 * _noise(rng, 2.0, 5.0)  # where high the stripe is thin or breaks off
+    d = s - width
+    img = _mix(fur, np.array([23.0, 11.0, 4.0]), _smoothstep(0.0, 0.12, d))
+    return _mix(img, np.array([126.0, 82.0, 20.0]), 0.6 * np.clip(1.0 - np.abs(d + 0.08) / 0.16, 0.0, 1.0))
 
 
 def _magma(rng: np.random.Generator) -> np.ndarray:
-    """Dark red-black crust broken into cells by glowing orange-yellow cracks (Voronoi edges on a torus)."""
-    x, y = _grid()
-    x = x + 10 * (_noise(rng, 3) - 0.5)  # warp so the cracks wander
-    y = y + 10 * (_noise(rng, 3) - 0.5)
-    seeds = rng.uniform(0, SIZE, size=(14, 2))
-    dx = np.abs(x[None] - seeds[:, 0, None, None]) % SIZE
-    dy = np.abs(y[None] - seeds[:, 1, None, None]) % SIZE
-    d = np.sort(np.hypot(np.minimum(dx, SIZE - dx), np.minimum(dy, SIZE - dy)), axis=0)
-    edge = d[1] - d[0]
-    crust = _mix(np.array([22.0, 6.0, 6.0]), np.array([120.0, 18.0, 10.0]), _noise(rng, 8))
-    glow = np.exp(-edge / 2.5)
-    hot = _mix(np.array([255.0, 110.0, 0.0]), np.array([255.0, 225.0, 90.0]), np.exp(-edge / 1.0))
+    """Near-black crust with dark red patches, crossed by thin wandering veins glowing orange."""
+    crust = _mix(np.array([14.0, 2.0, 1.0]), np.array([80.0, 14.0, 5.0]), _smoothstep(0.4, 0.85, _noise(rng, 5)))
+    ridge = 1.0 - np.abs(2.0 * _noise(rng, 4) - 1.0)  # 1 where the noise crosses its middle: wandering lines
+    ridge2 = 1.0 - np.abs(2.0 * _noise(rng, 7) - 1.0)
+    glow = _smoothstep(0.82, 0.97, np.maximum(ridge, 0.92 * ridge2))
+    hot = _mix(np.array([150.0, 35.0, 8.0]), np.array([235.0, 110.0, 20.0]), _smoothstep(0.9, 1.0, glow))
     return _mix(crust, hot, glow)
 
 
-def _rainbow() -> np.ndarray:
-    """Saturated hue bands from red at the top to violet at the bottom."""
+RAINBOW_HUES = (128.0, 40.0)  # cv2 hue (0..180) at the top and bottom of the tile: blue through cyan to green
+
+
+def _rainbow(rng: np.random.Generator) -> np.ndarray:
+    """A smooth hue gradient along v: the blue-cyan-green band of a rainbow that VIMA's objects mostly show."""
     _, y = _grid()
-    hue = y / SIZE * 135.0  # cv2 hue runs 0..180; 135 is violet
-    hsv = np.stack([hue, np.full_like(y, 230.0), np.full_like(y, 250.0)], axis=-1)
+    hue = RAINBOW_HUES[0] + (RAINBOW_HUES[1] - RAINBOW_HUES[0]) * y / SIZE
+    hsv = np.stack([hue, np.full_like(y, 255.0), np.full_like(y, 232.0)], axis=-1)
     return cv2.cvtColor(np.round(hsv).astype(np.uint8), cv2.COLOR_HSV2RGB).astype(np.float64)
 
 
@@ -382,16 +440,16 @@ _PICTURE_DRAWERS = {
     "granite": _granite,
     "plastic": _plastic,
     "polka dot": _polka_multi,
-    "checkerboard": lambda rng: _checkerboard(),
+    "checkerboard": _checkerboard,
     "tiger": _tiger,
     "magma": _magma,
-    "rainbow": lambda rng: _rainbow(),
+    "rainbow": _rainbow,
 }
 
 
 def _draw(name: str) -> np.ndarray:
-    """Float RGB image of one of the 49 (light) textures."""
-    rng = np.random.default_rng(zlib.crc32(name.encode()))
+    """Float RGB image of one of the 49 (light) textures, or of a dark swirl."""
+    rng = np.random.default_rng(zlib.crc32(light_name(name).encode()))  # a dark swirl keeps its light twin's draws
     if name == NEUTRAL_TEXTURE:
         return _rgb_image(NEUTRAL_RGB)
     if name in PLAIN_COLOURS:
@@ -400,8 +458,8 @@ def _draw(name: str) -> np.ndarray:
         return _stripe(*name.removesuffix(" stripe").split(" and "))
     if name in POLKA_DOT_PAIRS:
         return _polka_pair(*name.removesuffix(" polka dot").split(" and "))
-    if name in SWIRLS:
-        return _swirl(name.removesuffix(" swirl"), rng)
+    if light_name(name) in SWIRLS:
+        return _swirl(light_name(name).removesuffix(" swirl"), rng, dark=is_dark(name))
     if name in PAISLEYS:
         return _paisley(name.removesuffix(" paisley"), rng)
     return _PICTURE_DRAWERS[name](rng)
@@ -431,7 +489,7 @@ def texture_image(name: str) -> np.ndarray:
         ValueError: ``name`` is not a known texture (the message lists the valid ones).
     """
     _check_known(name)
-    if is_dark(name):
+    if is_dark(name) and light_name(name) not in SWIRLS:
         img = _darken(texture_image(light_name(name)))
     else:
         img = _to_uint8(_draw(name))
