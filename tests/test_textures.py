@@ -18,9 +18,7 @@ def test_names_are_the_49_of_vima():
     assert "red and yellow stripe" in tx.TEXTURES and "yellow and red stripe" not in tx.TEXTURES
     assert "blue and purple polka dot" in tx.TEXTURES and "polka dot" in tx.TEXTURES
     assert sum(n.endswith(" stripe") for n in tx.TEXTURES) == 10
-    assert (
-        sum(n.endswith(" polka dot") for n in tx.TEXTURES) == 10
-    )  # pairs; "polka dot" is the multicolour one
+    assert sum(n.endswith(" polka dot") for n in tx.TEXTURES) == 10  # pairs; "polka dot" is the multicolour one
     assert sum(n.endswith(" swirl") for n in tx.TEXTURES) == 5
     assert sum(n.endswith(" paisley") for n in tx.TEXTURES) == 5
 
@@ -177,7 +175,7 @@ def test_stripes_are_wide_straight_bands_along_v(name):
     assert (row[0] == second).all() and (row[-1] == second).all() and (row[64] == first).all()
     changes = np.count_nonzero(np.abs(np.diff(row.astype(int), axis=0)).sum(axis=1))
     assert changes <= 2 * (tx.STRIPE_BANDS - 1)  # bands at most one antialiased texel apart
-    assert 0.4 < (np.abs(row.astype(int) - first).sum(axis=1) < 3).mean() < 0.5
+    assert 0.35 < (np.abs(row.astype(int) - first).sum(axis=1) < 3).mean() < 0.5
 
 
 @pytest.mark.parametrize(
@@ -197,3 +195,28 @@ def test_checkerboard_is_three_large_squares_across():
     centres = [grey[int((i + 0.5) * 128 / 3), int((j + 0.5) * 128 / 3)] for i in range(3) for j in range(3)]
     light = np.array(centres).reshape(3, 3) > 130
     assert (light == (np.add.outer(range(3), range(3)) % 2 == 0)).all()
+
+
+def test_fidelity_rows_compare_the_top_view_with_a_reference(tmp_path, world):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "fidelity_textures.py"
+    spec = importlib.util.spec_from_file_location("fidelity_textures", path)
+    ft = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ft)
+    ref = tmp_path / "ref.json"
+    textures = {"red": [239, 81, 83], "red and yellow polka dot": [0, 0, 0]}
+    ref.write_text(
+        json.dumps({"textures": {k: {"top_mean_rgb": v, "objects_measured": 1} for k, v in textures.items()}})
+    )
+    rows = {r["check"]: r for r in ft.texture_rows(ref, world)}
+    assert set(rows) == {"texture red", "texture red and yellow polka dot"}
+    assert all(set(r) == {"check", "ours", "vima", "delta", "target", "ok"} for r in rows.values())
+    red = rows["texture red"]
+    assert red["ok"] and red["delta"] <= 5 and red["vima"] == (239, 81, 83)
+    dots = rows["texture red and yellow polka dot"]
+    assert not dots["ok"] and dots["ours"][1] > 150  # a yellow ground: high green
+    with pytest.raises(FileNotFoundError, match="--reference"):
+        ft.reference_textures(tmp_path / "missing.json")

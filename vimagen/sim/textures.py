@@ -18,7 +18,7 @@ from __future__ import annotations
 import os
 import tempfile
 import zlib
-from functools import lru_cache
+from functools import cache
 from itertools import combinations
 from pathlib import Path
 
@@ -101,16 +101,14 @@ def dark_name(name: str) -> str:
         return name
     if name not in DARKENABLE_TEXTURES:
         _check_known(name)
-        raise ValueError(
-            f"texture {name!r} has no dark variant; those that do: {', '.join(DARKENABLE_TEXTURES)}"
-        )
+        raise ValueError(f"texture {name!r} has no dark variant; those that do: {', '.join(DARKENABLE_TEXTURES)}")
     return DARK_PREFIX + name
 
 
 def light_name(name: str) -> str:
     """Name of the light variant of a known texture (``"dark red"`` -> ``"red"``, ``"red"`` -> ``"red"``)."""
     _check_known(name)
-    return name[len(DARK_PREFIX) :] if name.startswith(DARK_PREFIX) else name
+    return name.removeprefix(DARK_PREFIX)
 
 
 def is_dark(name: str) -> bool:
@@ -243,7 +241,7 @@ def _plain(colour: str) -> np.ndarray:
 
 
 STRIPE_BANDS = 7  # wide bands across the object, as VIMA's show: c2, c1, c2, ..., c2
-STRIPE_FIRST_SHARE = 0.42  # of the tile; VIMA's top views show a little less of the first colour than the second
+STRIPE_FIRST_SHARE = 0.41  # of the tile; VIMA's top views show a little less of the first colour than the second
 
 
 def _stripe(c1: str, c2: str) -> np.ndarray:
@@ -265,7 +263,7 @@ def _polka_pair(c1: str, c2: str) -> np.ndarray:
 
 def _polka_multi(rng: np.random.Generator) -> np.ndarray:
     """VIMA's plain "polka dot": near-black dots on white (the name says no colour)."""
-    return _mix(WHITE, np.array([10.0, 10.0, 10.0]), _staggered_dots(*POLKA_DOT_LATTICE))
+    return _mix(WHITE, np.array([10.0, 10.0, 10.0]), _staggered_dots(*POLKA_DOT_LATTICE[:2], 7.6))
 
 
 SWIRL_ARMS = 8  # pinwheel arms of the colour, as many of white between them
@@ -305,7 +303,7 @@ def _paisley(colour: str, rng: np.random.Generator) -> np.ndarray:
     step = SIZE / PAISLEY_CELLS
 
     def disc(c, r):
-        cv2.circle(canvas, tuple(np.round(c * k).astype(int).tolist()), int(round(r * k)), 255, -1)
+        cv2.circle(canvas, tuple(np.round(c * k).astype(int).tolist()), round(r * k), 255, -1)
 
     for row in range(PAISLEY_CELLS):
         for col in range(PAISLEY_CELLS):
@@ -323,7 +321,7 @@ def _paisley(colour: str, rng: np.random.Generator) -> np.ndarray:
                     for a in angle + np.arange(5) * 2 * np.pi / 5:
                         disc(c + 0.2 * step * np.array([np.cos(a), np.sin(a)]), 0.15 * step)
                 for a in spots:  # filler dots between motifs
-                    disc(c + 0.55 * step * np.array([np.cos(a), np.sin(a)]), 0.07 * step)
+                    disc(c + 0.55 * step * np.array([np.cos(a), np.sin(a)]), 0.06 * step)
     return _mix(_paisley_ground(colour), PAISLEY_PRINT, _antialias(canvas / 255.0))
 
 
@@ -338,8 +336,8 @@ def _brick(rng: np.random.Generator) -> np.ndarray:
     mortar = _antialias(((y % h) < joint) | ((xs % w) < joint))
     shade = rng.normal(1.0, 0.05, size=(rows, per_row))[row, col][::4, ::4]
     grain = 0.92 + 0.16 * _noise(rng, 24)
-    brick = _rgb_image((186, 117, 99)) * (shade * grain)[..., None]
-    return _mix(brick, np.array([190.0, 168.0, 152.0]), mortar)
+    brick = _rgb_image((180, 113, 96)) * (shade * grain)[..., None]
+    return _mix(brick, np.array([184.0, 163.0, 148.0]), mortar)
 
 
 def _tiles(rng: np.random.Generator) -> np.ndarray:
@@ -356,18 +354,18 @@ def _tiles(rng: np.random.Generator) -> np.ndarray:
 def _wooden(rng: np.random.Generator) -> np.ndarray:
     """Light wood boards along v, each of its own shade, with fine streaks of grain and thin joints."""
     boards = 4
-    x, y = _grid()
+    x, _ = _grid()
     board = np.floor(x / (SIZE / boards)).astype(int) % boards
     shade = rng.normal(1.0, 0.035, size=boards)[board]
     grain = _noise(rng, 28, 1.5)  # streaks: fine across the board, long along it
-    wood = _mix(np.array([226.0, 186.0, 140.0]), np.array([200.0, 150.0, 98.0]), _smoothstep(0.3, 0.8, grain))
+    wood = _mix(np.array([232.0, 192.0, 145.0]), np.array([208.0, 157.0, 103.0]), _smoothstep(0.3, 0.8, grain))
     joint = _smoothstep(0.7, 0.0, np.abs((x % (SIZE / boards)) - 0.5))  # a dark line where boards meet
     return _mix(wood * shade[..., None], np.array([170.0, 128.0, 84.0]), joint)
 
 
 def _granite(rng: np.random.Generator) -> np.ndarray:
     """Pale green-grey stone, mottled, with grey grains and dark blue-black specks a few texels wide."""
-    img = _mix(np.array([199.0, 211.0, 205.0]), np.array([172.0, 185.0, 182.0]), _noise(rng, 6))
+    img = _mix(np.array([204.0, 217.0, 210.0]), np.array([178.0, 191.0, 188.0]), _noise(rng, 6))
     for rgb, share in (((136, 148, 151), 0.12), ((72, 80, 90), 0.06)):
         grains = _noise(rng, 34) + 0.4 * _noise(rng, 5)  # grains gather in clouds
         img = _mix(img, np.array(rgb, np.float64), _share(grains, share))
@@ -396,8 +394,8 @@ def _checkerboard(rng: np.random.Generator) -> np.ndarray:
     x, y = _grid(4)
     light = _antialias((np.floor(x * 3 / SIZE) + np.floor(y * 3 / SIZE)) % 2 == 0)
     veins = np.abs(_noise(rng, 5) - 0.5)  # marble: thin lines where the noise crosses its middle
-    marble = _mix(np.array([192.0, 186.0, 171.0]), np.array([150.0, 145.0, 134.0]), _smoothstep(0.04, 0.0, veins))
-    slate = _rgb_image((78.0, 77.0, 73.0)) * (0.9 + 0.2 * _noise(rng, 12))[..., None]
+    marble = _mix(np.array([198.0, 192.0, 177.0]), np.array([156.0, 151.0, 140.0]), _smoothstep(0.04, 0.0, veins))
+    slate = _rgb_image((84.0, 83.0, 78.0)) * (0.9 + 0.2 * _noise(rng, 12))[..., None]
     return _mix(slate, marble, light)
 
 
@@ -422,7 +420,7 @@ def _magma(rng: np.random.Generator) -> np.ndarray:
     return _mix(crust, hot, glow)
 
 
-RAINBOW_HUES = (128.0, 40.0)  # cv2 hue (0..180) at the top and bottom of the tile: blue through cyan to green
+RAINBOW_HUES = (136.0, 36.0)  # cv2 hue (0..180) at the top and bottom of the tile: blue through cyan to green
 
 
 def _rainbow(rng: np.random.Generator) -> np.ndarray:
@@ -481,7 +479,7 @@ def _darken(img: np.ndarray) -> np.ndarray:
 # Public access
 
 
-@lru_cache(maxsize=None)
+@cache
 def texture_image(name: str) -> np.ndarray:
     """The texture tile of ``name``: a read-only (128, 128, 3) uint8 RGB array, the same bytes on every call.
 
@@ -531,7 +529,7 @@ def texture_path(name: str) -> Path:
 def mean_rgb(name: str) -> tuple[int, int, int]:
     """Mean colour of the texture tile, rounded to integers."""
     m = texture_image(name).reshape(-1, 3).mean(axis=0)
-    return tuple(int(round(c)) for c in m)
+    return tuple(round(float(c)) for c in m)
 
 
 def contact_sheet(names: tuple[str, ...] | list[str] = TEXTURES, columns: int = 8) -> np.ndarray:
@@ -546,9 +544,7 @@ def contact_sheet(names: tuple[str, ...] | list[str] = TEXTURES, columns: int = 
         sheet[y0 : y0 + SIZE, x0 : x0 + SIZE] = img
         small = cv2.resize(img, (32, 32), interpolation=cv2.INTER_AREA)
         sheet[y0 : y0 + 32, x0 + SIZE + 4 : x0 + SIZE + 36] = small
-        cv2.putText(
-            sheet, name, (x0, y0 + SIZE + 13), cv2.FONT_HERSHEY_PLAIN, 0.75, (0, 0, 0), 1, cv2.LINE_AA
-        )
+        cv2.putText(sheet, name, (x0, y0 + SIZE + 13), cv2.FONT_HERSHEY_PLAIN, 0.75, (0, 0, 0), 1, cv2.LINE_AA)
     return sheet
 
 
@@ -556,8 +552,6 @@ if __name__ == "__main__":  # python -m vimagen.sim.textures [out.png]: write a 
     import sys
 
     out = sys.argv[1] if len(sys.argv) > 1 else "textures_sheet.png"
-    extra = tuple(
-        dark_name(n) for n in ("red", "blue and purple stripe", "green and blue polka dot", "purple swirl")
-    )
+    extra = tuple(dark_name(n) for n in ("red", "blue and purple stripe", "green and blue polka dot", "purple swirl"))
     cv2.imwrite(out, cv2.cvtColor(contact_sheet(TEXTURES + extra), cv2.COLOR_RGB2BGR))
     print(out)

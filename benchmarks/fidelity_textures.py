@@ -1,0 +1,112 @@
+"""Texture fidelity: every texture VIMA-Bench was measured with, rendered on flat objects in our top view, its mean
+RGB against VIMA's (`textures` in shared/reference/vimabench-measured.json).
+
+    python benchmarks/fidelity_textures.py [--reference PATH] [--json OUT]
+
+VIMA's figure is the median, over the object instances wearing a texture, of each object's mean RGB in the top view
+of a first observation (lighting included, objects of >= 20 visible pixels). Ours is measured the same way with the
+scene's own renderer (World, top camera): the texture is put on each of `SHAPES` (flat dragged shapes and a block,
+as VIMA's tasks mostly show), at yaw 0 on the bare table, and the median of their mean RGBs is compared with VIMA's.
+Delta is the Euclidean distance in RGB; the target is delta <= 12. `texture_rows()` is what benchmarks/fidelity.py
+folds into its table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from pathlib import Path
+
+import numpy as np
+
+from vimagen.sim.cameras import TOP
+from vimagen.sim.world import World
+
+_ROOT = Path(__file__).resolve().parents[1]
+# ../shared beside the main checkout (as benchmarks/generate.py's render unit), or shared/ inside the checkout
+REFERENCE = next((p for p in (_ROOT.parent / "shared", _ROOT / "shared") if p.exists()), _ROOT.parent / "shared")
+REFERENCE = REFERENCE / "reference" / "vimabench-measured.json"
+TARGET = 12.0  # Euclidean RGB distance
+MIN_PIXELS = 20  # as VIMA's measurement: objects with fewer visible pixels are left out
+SHAPES = ("block", "round", "hexagon", "cross", "heart", "letter A", "star", "L-shaped block")
+_POSITIONS = [(x, y) for x in (0.37, 0.63) for y in (-0.33, -0.11, 0.11, 0.33)]  # two rows of four, apart
+
+
+def reference_textures(path: Path = REFERENCE) -> dict[str, tuple[int, int, int]]:
+    """VIMA's top-view mean RGB per texture name, from the measured reference.
+
+    Raises:
+        FileNotFoundError: the reference file is missing (pass --reference).
+    """
+    if not path.exists():
+        raise FileNotFoundError(f"VIMA-Bench reference {path} not found; pass --reference PATH")
+    data = json.loads(path.read_text())["textures"]
+    return {name: tuple(v["top_mean_rgb"]) for name, v in sorted(data.items())}
+
+
+def top_view_mean(world: World, texture: str, shapes: tuple[str, ...] = SHAPES) -> tuple[float, float, float]:
+    """Median over `shapes` of each object's mean RGB in the top view, the texture on all of them."""
+    world.reset()
+    infos = [world.add_object(shape, texture, xy, yaw=0.0) for shape, xy in zip(shapes, _POSITIONS, strict=True)]
+    rgb, segm = world.render(TOP)
+    means = []
+    for info in infos:
+        mask = segm == info.obj_id
+        if mask.sum() >= MIN_PIXELS:
+            means.append(rgb[mask].astype(np.float64).mean(axis=0))
+    return tuple(float(statistics.median(channel)) for channel in zip(*means, strict=True))
+
+
+def texture_rows(reference: Path = REFERENCE, world: World | None = None) -> list[dict]:
+    """One row per texture of the reference: {"check", "ours", "vima", "delta", "target", "ok"}."""
+    own = world is None
+    world = world or World()
+    try:
+        rows = []
+        for name, vima in reference_textures(reference).items():
+            ours = top_view_mean(world, name)
+            delta = float(np.linalg.norm(np.subtract(ours, vima)))
+            rows.append(
+                {
+                    "check": f"texture {name}",
+                    "ours": tuple(round(c) for c in ours),
+                    "vima": vima,
+                    "delta": round(delta, 1),
+                    "target": f"<= {TARGET:g}",
+                    "ok": delta <= TARGET,
+                }
+            )
+        return rows
+    finally:
+        if own:
+            world.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--reference", type=Path, default=REFERENCE, help="vimabench-measured.json")
+    parser.add_argument("--json", type=Path, help="also write the rows here")
+    args = parser.parse_args()
+    try:
+        rows = texture_rows(args.reference)
+    except FileNotFoundError as e:
+        raise SystemExit(f"error: {e}") from None
+    print(f"{'check':40s} {'ours':>17s} {'vima':>17s} {'delta':>6s}  target  ok")
+    for r in rows:
+        ours, vima = ",".join(map(str, r["ours"])), ",".join(map(str, r["vima"]))
+        print(
+            f"{r['check']:40s} {ours:>17s} {vima:>17s} {r['delta']:6.1f}  {r['target']:6s}  {'ok' if r['ok'] else 'FAIL'}"
+        )
+    deltas = [r["delta"] for r in rows]
+    failed = [r["check"].removeprefix("texture ") for r in rows if not r["ok"]]
+    print(
+        f"\n{len(rows)} textures: max delta {max(deltas):.1f}, median {statistics.median(deltas):.1f}; "
+        f"{len(rows) - len(failed)} within {TARGET:g}" + (f"; over: {', '.join(failed)}" if failed else "")
+    )
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
