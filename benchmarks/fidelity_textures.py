@@ -1,14 +1,15 @@
 """Texture fidelity: every texture VIMA-Bench was measured with, rendered on flat objects in our top view, its mean
 RGB against VIMA's (`textures` in shared/reference/vimabench-measured.json).
 
-    python benchmarks/fidelity_textures.py [--reference PATH] [--json OUT]
+    python benchmarks/fidelity_textures.py [--reference PATH] [--json OUT] [--sheets DIR]
 
 VIMA's figure is the median, over the object instances wearing a texture, of each object's mean RGB in the top view
 of a first observation (lighting included, objects of >= 20 visible pixels). Ours is measured the same way with the
 scene's own renderer (World, top camera): the texture is put on each of `SHAPES` (flat dragged shapes and a block,
 as VIMA's tasks mostly show), at yaw 0 on the bare table, and the median of their mean RGBs is compared with VIMA's.
 Delta is the Euclidean distance in RGB; the target is delta <= 12. `texture_rows()` is what benchmarks/fidelity.py
-folds into its table.
+folds into its table. `--sheets DIR` also writes one PNG per texture family: each texture on six shapes in our
+top view, enlarged four times (docs/fidelity/ holds them).
 """
 
 from __future__ import annotations
@@ -18,8 +19,10 @@ import json
 import statistics
 from pathlib import Path
 
+import cv2
 import numpy as np
 
+from vimagen.sim import textures as tx
 from vimagen.sim.cameras import TOP
 from vimagen.sim.world import World
 
@@ -48,7 +51,10 @@ def reference_textures(path: Path = REFERENCE) -> dict[str, tuple[int, int, int]
 def top_view_mean(world: World, texture: str, shapes: tuple[str, ...] = SHAPES) -> tuple[float, float, float]:
     """Median over `shapes` of each object's mean RGB in the top view, the texture on all of them."""
     world.reset()
-    infos = [world.add_object(shape, texture, xy, yaw=0.0) for shape, xy in zip(shapes, _POSITIONS, strict=True)]
+    infos = [
+        world.add_object(shape, texture, xy, yaw=0.0)
+        for shape, xy in zip(shapes, _POSITIONS[: len(shapes)], strict=True)
+    ]
     rgb, segm = world.render(TOP)
     means = []
     for info in infos:
@@ -56,6 +62,72 @@ def top_view_mean(world: World, texture: str, shapes: tuple[str, ...] = SHAPES) 
         if mask.sum() >= MIN_PIXELS:
             means.append(rgb[mask].astype(np.float64).mean(axis=0))
     return tuple(float(statistics.median(channel)) for channel in zip(*means, strict=True))
+
+
+SHEET_SHAPES = ("hexagon", "cross", "round", "letter A", "heart", "block")
+FAMILIES = {
+    "plain": tuple(tx.PLAIN_COLOURS),
+    "stripes": tx.STRIPES,
+    "polka_dots": (*tx.POLKA_DOT_PAIRS, "polka dot"),
+    "swirls": tx.SWIRLS,
+    "paisleys": tx.PAISLEYS,
+    "pictures": tuple(n for n in tx.PICTURES if n != "polka dot"),
+    "dark": (
+        "dark red",
+        "dark blue",
+        "dark red and yellow stripe",
+        "dark yellow and green stripe",
+        "dark red and green polka dot",
+        "dark green and blue polka dot",
+        "dark red swirl",
+        "dark green swirl",
+    ),
+}
+CROP = 34  # pixels around each object's centre in the top view
+ZOOM = 4
+
+
+def object_crops(world: World, texture: str, shapes: tuple[str, ...] = SHEET_SHAPES) -> np.ndarray:
+    """The texture on each of `shapes` in our top view: CROP-pixel windows round each object, side by side."""
+    world.reset()
+    infos = [
+        world.add_object(shape, texture, xy, yaw=0.0)
+        for shape, xy in zip(shapes, _POSITIONS[: len(shapes)], strict=True)
+    ]
+    rgb, _ = world.render(TOP)
+    crops = []
+    for info in infos:
+        col, row = (int(c) for c in TOP.pixel(*world.xy(info.obj_id)))
+        crops.append(rgb[row - CROP // 2 : row + CROP // 2, col - CROP // 2 : col + CROP // 2])
+    return np.hstack(crops)
+
+
+def family_sheet(world: World, names: tuple[str, ...]) -> np.ndarray:
+    """One labelled row of object crops per texture, enlarged ZOOM times (nearest neighbour: the real pixels)."""
+    rows = []
+    for name in names:
+        strip = cv2.resize(object_crops(world, name), None, fx=ZOOM, fy=ZOOM, interpolation=cv2.INTER_NEAREST)
+        label = np.full((18, strip.shape[1], 3), 255, np.uint8)
+        cv2.putText(label, name, (4, 13), cv2.FONT_HERSHEY_PLAIN, 1.0, (0, 0, 0), 1, cv2.LINE_AA)
+        rows.append(np.vstack([label, strip]))
+    return np.vstack(rows)
+
+
+def write_sheets(out: Path, world: World | None = None) -> list[Path]:
+    """Write ``<family>.png`` per texture family into `out` (our renders only)."""
+    own = world is None
+    world = world or World()
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    try:
+        for family, names in FAMILIES.items():
+            path = out / f"{family}.png"
+            cv2.imwrite(str(path), cv2.cvtColor(family_sheet(world, names), cv2.COLOR_RGB2BGR))
+            paths.append(path)
+    finally:
+        if own:
+            world.close()
+    return paths
 
 
 def texture_rows(reference: Path = REFERENCE, world: World | None = None) -> list[dict]:
@@ -87,6 +159,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--reference", type=Path, default=REFERENCE, help="vimabench-measured.json")
     parser.add_argument("--json", type=Path, help="also write the rows here")
+    parser.add_argument("--sheets", type=Path, help="also write one crop sheet per texture family here (PNG)")
     args = parser.parse_args()
     try:
         rows = texture_rows(args.reference)
@@ -106,6 +179,8 @@ def main() -> None:
     )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
+    if args.sheets:
+        print("sheets:", ", ".join(str(p) for p in write_sheets(args.sheets)))
 
 
 if __name__ == "__main__":

@@ -240,8 +240,8 @@ def _plain(colour: str) -> np.ndarray:
     return _rgb_image(PLAIN_COLOURS[colour])
 
 
-STRIPE_BANDS = 7  # wide bands across the object, as VIMA's show: c2, c1, c2, ..., c2
-STRIPE_FIRST_SHARE = 0.41  # of the tile; VIMA's top views show a little less of the first colour than the second
+STRIPE_BANDS = 5  # wide bands across the object, as VIMA's show: c2, c1, c2, c1, c2
+STRIPE_FIRST_SHARE = 0.39  # of the tile; VIMA's top views show a little less of the first colour than the second
 
 
 def _stripe(c1: str, c2: str) -> np.ndarray:
@@ -253,7 +253,7 @@ def _stripe(c1: str, c2: str) -> np.ndarray:
     return _mix(_rgb(c2), _rgb(c1), _antialias(first))
 
 
-POLKA_DOT_LATTICE = (4, 4, 8.0)  # columns, rows, radius in texels: few large dots covering a fifth of the ground
+POLKA_DOT_LATTICE = (3, 4, 9.3)  # columns, rows, radius in texels: a dozen large dots on a fifth of the area
 
 
 def _polka_pair(c1: str, c2: str) -> np.ndarray:
@@ -263,20 +263,21 @@ def _polka_pair(c1: str, c2: str) -> np.ndarray:
 
 def _polka_multi(rng: np.random.Generator) -> np.ndarray:
     """VIMA's plain "polka dot": near-black dots on white (the name says no colour)."""
-    return _mix(WHITE, np.array([10.0, 10.0, 10.0]), _staggered_dots(*POLKA_DOT_LATTICE[:2], 7.6))
+    return _mix(WHITE, np.array([10.0, 10.0, 10.0]), _staggered_dots(*POLKA_DOT_LATTICE[:2], 8.8))
 
 
-SWIRL_ARMS = 8  # pinwheel arms of the colour, as many of white between them
+SWIRL_ARMS = 9  # pinwheel arms of the colour, as many of white between them
+SWIRL_HUB = (1.1 * SIZE, 0.6 * SIZE)  # just beyond the right edge: objects show wide curved bands, as VIMA's do
 SWIRL_COLOUR_SHARE = 0.52
 
 
 def _swirl(colour: str, rng: np.random.Generator, dark: bool = False) -> np.ndarray:
-    """A pinwheel centred on the tile: wide curved bands of the colour and white. A dark swirl darkens only the
-    coloured bands (VIMA's dark swirls keep their white)."""
+    """Part of a pinwheel: wide curved bands of the colour and white, converging on a hub off the tile. A dark swirl
+    darkens only the coloured bands (VIMA's dark swirls keep their white)."""
     x, y = _grid(4)
-    dx, dy = x - SIZE / 2, y - SIZE / 2
+    dx, dy = x - SWIRL_HUB[0], y - SWIRL_HUB[1]
     r, theta = np.hypot(dx, dy), np.arctan2(dy, dx)
-    phase = (SWIRL_ARMS * (theta + r / 40.0) / (2 * np.pi)) % 1.0  # arms curl by ~1.6 rad out to the edge
+    phase = (SWIRL_ARMS * (theta + r / 55.0) / (2 * np.pi)) % 1.0  # arms curl as they leave the hub
     arm = _antialias(phase < SWIRL_COLOUR_SHARE)
     rgb = _rgb(colour)
     if dark:
@@ -358,7 +359,7 @@ def _wooden(rng: np.random.Generator) -> np.ndarray:
     board = np.floor(x / (SIZE / boards)).astype(int) % boards
     shade = rng.normal(1.0, 0.035, size=boards)[board]
     grain = _noise(rng, 28, 1.5)  # streaks: fine across the board, long along it
-    wood = _mix(np.array([232.0, 192.0, 145.0]), np.array([208.0, 157.0, 103.0]), _smoothstep(0.3, 0.8, grain))
+    wood = _mix(np.array([233.0, 192.0, 144.0]), np.array([211.0, 164.0, 111.0]), _smoothstep(0.25, 0.75, grain))
     joint = _smoothstep(0.7, 0.0, np.abs((x % (SIZE / boards)) - 0.5))  # a dark line where boards meet
     return _mix(wood * shade[..., None], np.array([170.0, 128.0, 84.0]), joint)
 
@@ -400,21 +401,24 @@ def _checkerboard(rng: np.random.Generator) -> np.ndarray:
 
 
 def _tiger(rng: np.random.Generator) -> np.ndarray:
-    """Orange fur with some eight wavy near-black stripes across, running along v, tapering, brown at the edges."""
-    x, _ = _grid()
+    """Orange fur with five bold wavy near-black stripes across, running along v, tapering, brown at the edges."""
+    x, y = _grid()
     fur = _mix(np.array([228.0, 156.0, 38.0]), np.array([206.0, 134.0, 30.0]), _noise(rng, 3))
-    s = np.sin(2 * np.pi * (8 * x / SIZE + 0.8 * _noise(rng, 1.2, 2.5)))
-    width = -0.12 + 0.75 * _noise(rng, 2.0, 5.0)  # where high the stripe is thin or breaks off
+    s = np.sin(2 * np.pi * (5 * x / SIZE + 0.12 * y / SIZE + 0.6 * _noise(rng, 1.0, 2.0)))
+    width = TIGER_WIDTH + 0.5 * _noise(rng, 1.5, 3.0)  # where high the stripe thins or breaks off
     d = s - width
     img = _mix(fur, np.array([23.0, 11.0, 4.0]), _smoothstep(0.0, 0.12, d))
     return _mix(img, np.array([126.0, 82.0, 20.0]), 0.6 * np.clip(1.0 - np.abs(d + 0.08) / 0.16, 0.0, 1.0))
 
 
+TIGER_WIDTH = -0.1
+
+
 def _magma(rng: np.random.Generator) -> np.ndarray:
     """Near-black crust with dark red patches, crossed by thin wandering veins glowing orange."""
     crust = _mix(np.array([14.0, 2.0, 1.0]), np.array([80.0, 14.0, 5.0]), _smoothstep(0.4, 0.85, _noise(rng, 5)))
-    ridge = 1.0 - np.abs(2.0 * _noise(rng, 4) - 1.0)  # 1 where the noise crosses its middle: wandering lines
-    ridge2 = 1.0 - np.abs(2.0 * _noise(rng, 7) - 1.0)
+    ridge = 1.0 - np.abs(2.0 * _noise(rng, 2.5) - 1.0)  # 1 where the noise crosses its middle: wandering lines
+    ridge2 = 1.0 - np.abs(2.0 * _noise(rng, 4) - 1.0)
     glow = _smoothstep(0.82, 0.97, np.maximum(ridge, 0.92 * ridge2))
     hot = _mix(np.array([150.0, 35.0, 8.0]), np.array([235.0, 110.0, 20.0]), _smoothstep(0.9, 1.0, glow))
     return _mix(crust, hot, glow)
