@@ -2,15 +2,22 @@
 
 Every texture is a 128 x 128 RGB tile drawn by the small functions below from numpy and cv2 alone; no image
 file of VIMA-Bench is used. Randomness comes from a ``numpy.random.Generator`` seeded with the CRC-32 of the
-texture's name, so a name always gives the same bytes. The tile is mapped once over a ~0.13 m object rendered
-at ~4 mm per pixel (about 32 pixels across), so every feature is drawn at least ~4 texels wide; patterns
-repeat seamlessly at the tile border (except the centred swirl and the rainbow).
+texture's name, so a name always gives the same bytes. A tile is mapped once over an object's top (shapes.py
+normalises the cap's texture coordinates to its bounding box), so it is drawn as VIMA-Bench's objects show their
+texture in the top view, not as its image files look whole: VIMA's meshes give their top face a third to a half
+of the image, so its 20-stripe image shows about five wide bands on an object, its 8 x 8 checkerboard about three
+squares, its polka dots a dozen. Kinds, scales and colours were learnt from VIMA's images and its top views; the
+mean colours are checked against VIMA's measured top views by ``benchmarks/fidelity_textures.py``. Most patterns
+repeat seamlessly at the tile border (wall texture coordinates wrap round the perimeter); the swirl, the rainbow
+and the stripes' edge bands do not need to.
 
 Names, their order (``TEXTURES`` follows the declaration order of VIMA's ``TexturePedia``) and the dark
 variants follow VIMA-Bench: a dark variant is named ``"dark " + name`` (``"dark red"``,
 ``"dark red and yellow stripe"``, ``"dark blue swirl"``) and exists only for the 33 names VIMA's novel_adj
 pool offers in light and dark (``DARKENABLE_TEXTURES``): the plain colours but olive, the stripes, the
-two-colour polka dots and the swirls. Darkening lowers the HSV value of every pixel by 0.3 (clipped at 0).
+two-colour polka dots and the swirls. Darkening lowers the HSV value of every pixel by 0.3 (clipped at 0), as
+VIMA's dark colours and its dark stripe and polka-dot images; a dark swirl darkens only its coloured bands and
+keeps its white, as VIMA's dark swirl images do.
 """
 
 from __future__ import annotations
