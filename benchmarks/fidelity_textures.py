@@ -26,10 +26,12 @@ from vimagen.sim import textures as tx
 from vimagen.sim.cameras import TOP
 from vimagen.sim.world import World
 
-_ROOT = Path(__file__).resolve().parents[1]
-# ../shared beside the main checkout (as benchmarks/generate.py's render unit), or shared/ inside the checkout
-REFERENCE = next((p for p in (_ROOT.parent / "shared", _ROOT / "shared") if p.exists()), _ROOT.parent / "shared")
-REFERENCE = REFERENCE / "reference" / "vimabench-measured.json"
+_REFERENCE = Path("shared") / "reference" / "vimabench-measured.json"
+# shared/ beside the checkout, or further up (a worktree may sit a level deeper), as benchmarks/fidelity.py
+REFERENCE = next(
+    (d / _REFERENCE for d in Path(__file__).resolve().parents[1].parents if (d / _REFERENCE).is_file()),
+    Path("..") / _REFERENCE,
+)
 TARGET = 12.0  # Euclidean RGB distance
 MIN_PIXELS = 20  # as VIMA's measurement: objects with fewer visible pixels are left out
 SHAPES = ("block", "round", "hexagon", "cross", "heart", "letter A", "star", "L-shaped block")

@@ -248,7 +248,7 @@ def _plain(colour: str) -> np.ndarray:
 
 
 STRIPE_BANDS = 5  # wide bands across the object, as VIMA's show: c2, c1, c2, c1, c2
-STRIPE_FIRST_SHARE = 0.39  # of the tile; VIMA's top views show a little less of the first colour than the second
+STRIPE_FIRST_SHARE = 0.41  # of the tile; VIMA's top views show a little less of the first colour than the second
 
 
 def _stripe(c1: str, c2: str) -> np.ndarray:
