@@ -1,7 +1,7 @@
 """Texture fidelity: every texture VIMA-Bench was measured with, rendered on flat objects in our top view, its mean
 RGB against VIMA's (`textures` in shared/reference/vimabench-measured.json).
 
-    python benchmarks/fidelity_textures.py [--reference PATH] [--json OUT] [--sheets DIR]
+    python benchmarks/fidelity_textures.py [--reference PATH] [--json OUT] [--sheets DIR] [--scenes SEEDS]
 
 VIMA's figure is the median, over the object instances wearing a texture, of each object's mean RGB in the top view
 of a first observation (lighting included, objects of >= 20 visible pixels). Ours is measured the same way with the
@@ -9,7 +9,8 @@ scene's own renderer (World, top camera): the texture is put on each of `SHAPES`
 as VIMA's tasks mostly show), at yaw 0 on the bare table, and the median of their mean RGBs is compared with VIMA's.
 Delta is the Euclidean distance in RGB; the target is delta <= 12. `texture_rows()` is what benchmarks/fidelity.py
 folds into its table. `--sheets DIR` also writes one PNG per texture family: each texture on six shapes in our
-top view, enlarged four times (docs/fidelity/ holds them).
+top view, enlarged four times (docs/fidelity/ holds them). `--scenes SEEDS` adds a cross-check measured exactly as
+VIMA's side was: textures as they appear in the first observations of SEEDS episodes of every task.
 """
 
 from __future__ import annotations
@@ -132,6 +133,36 @@ def write_sheets(out: Path, world: World | None = None) -> list[Path]:
     return paths
 
 
+def scene_texture_means(world: World, seeds: int) -> dict[str, tuple[tuple[int, int, int], int]]:
+    """VIMA's own measurement on our scenes: for the first observation of `seeds` episodes of every task (L1, or L4
+    for the L4-only tasks), the median over object instances of each object's top-view mean RGB, per texture, with
+    the number of instances. A cross-check of `texture_rows`: scenes hold few instances of most textures."""
+    from collections import defaultdict
+
+    from vimagen.sim.episode import make_task
+    from vimagen.sim.partitions import PARTITION_TASKS
+    from vimagen.sim.tasks import TASKS, SceneError
+
+    means = defaultdict(list)
+    for task in TASKS:
+        for seed in range(seeds):
+            t = make_task(world, task, "L1" if task in PARTITION_TASKS["L1"] else "L4", seed)
+            try:
+                t.reset()
+            except SceneError:
+                continue
+            world.settle()
+            rgb, segm = world.render(TOP)
+            for info in world.objects:
+                mask = segm == info.obj_id
+                if mask.sum() >= MIN_PIXELS:
+                    means[info.texture].append(rgb[mask].astype(np.float64).mean(axis=0))
+    return {
+        name: (tuple(round(float(c)) for c in np.median(np.asarray(m), axis=0)), len(m))
+        for name, m in sorted(means.items())
+    }
+
+
 def texture_rows(reference: Path = REFERENCE, world: World | None = None) -> list[dict]:
     """One row per texture of the reference: {"check", "ours", "vima", "delta", "target", "ok"}."""
     own = world is None
@@ -162,6 +193,13 @@ def main() -> None:
     parser.add_argument("--reference", type=Path, default=REFERENCE, help="vimabench-measured.json")
     parser.add_argument("--json", type=Path, help="also write the rows here")
     parser.add_argument("--sheets", type=Path, help="also write one crop sheet per texture family here (PNG)")
+    parser.add_argument(
+        "--scenes",
+        type=int,
+        default=0,
+        metavar="SEEDS",
+        help="also survey the first observation of SEEDS episodes per task, as VIMA's side was measured",
+    )
     args = parser.parse_args()
     try:
         rows = texture_rows(args.reference)
@@ -179,6 +217,20 @@ def main() -> None:
         f"\n{len(rows)} textures: max delta {max(deltas):.1f}, median {statistics.median(deltas):.1f}; "
         f"{len(rows) - len(failed)} within {TARGET:g}" + (f"; over: {', '.join(failed)}" if failed else "")
     )
+    if args.scenes:
+        world = World()
+        scenes = scene_texture_means(world, args.scenes)
+        world.close()
+        print(f"\nin our scenes ({args.scenes} episodes per task; median over object instances, n of them):")
+        print(f"{'texture':34s} {'scenes':>13s} {'n':>3s} {'vima':>13s} {'delta':>6s}")
+        for r in rows:
+            name = r["check"].removeprefix("texture ")
+            if name in scenes:
+                mean, n = scenes[name]
+                d = float(np.linalg.norm(np.subtract(mean, r["vima"])))
+                print(
+                    f"{name:34s} {','.join(map(str, mean)):>13s} {n:3d} {','.join(map(str, r['vima'])):>13s} {d:6.1f}"
+                )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
     if args.sheets:

@@ -172,10 +172,10 @@ def test_stripes_are_wide_straight_bands_along_v(name):
     img = tx.texture_image(name)
     assert (img == img[:1]).all()  # every row alike: the bands run along v
     row = img[0]
-    assert all((row[i] == second).all() for i in (0, 64, 127))  # bands of the second colour at the edges and middle
+    assert (row[0] == first).all() and (row[-1] == second).all()  # c1 first, as VIMA's images
     changes = np.count_nonzero(np.abs(np.diff(row.astype(int), axis=0)).sum(axis=1))
     assert changes <= 2 * (tx.STRIPE_BANDS - 1)  # bands at most one antialiased texel apart
-    assert 0.33 < (np.abs(row.astype(int) - first).sum(axis=1) < 3).mean() < 0.45
+    assert 0.4 < (np.abs(row.astype(int) - first).sum(axis=1) < 3).mean() < 0.5
 
 
 @pytest.mark.parametrize(

@@ -247,17 +247,15 @@ def _plain(colour: str) -> np.ndarray:
     return _rgb_image(PLAIN_COLOURS[colour])
 
 
-STRIPE_BANDS = 5  # wide bands across the object, as VIMA's show: c2, c1, c2, c1, c2
-STRIPE_FIRST_SHARE = 0.41  # of the tile; VIMA's top views show a little less of the first colour than the second
+STRIPE_BANDS = 6  # wide bands across the object, as VIMA's show: c1, c2, c1, c2, c1, c2 (seamless)
+STRIPE_FIRST_SHARE = 0.47  # of each pair of bands: VIMA's top views show a little less of c1 than of c2
 
 
 def _stripe(c1: str, c2: str) -> np.ndarray:
-    """Straight bands along the object's own v axis (vertical in the top view at yaw 0), c2 at both edges."""
+    """Straight bands along the object's own v axis (vertical in the top view at yaw 0), c1 first as in VIMA's."""
     x, _ = _grid(4)
-    n1 = STRIPE_BANDS // 2
-    w1, w2 = STRIPE_FIRST_SHARE * SIZE / n1, (1.0 - STRIPE_FIRST_SHARE) * SIZE / (n1 + 1)
-    first = ((x - w2) % (w1 + w2) < w1) & (x < SIZE - w2)
-    return _mix(_rgb(c2), _rgb(c1), _antialias(first))
+    period = 2 * SIZE / STRIPE_BANDS
+    return _mix(_rgb(c2), _rgb(c1), _antialias(x % period < STRIPE_FIRST_SHARE * period))
 
 
 POLKA_DOT_LATTICE = (3, 4, 9.3)  # columns, rows, radius in texels: a dozen large dots on a fifth of the area
