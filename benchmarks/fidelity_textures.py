@@ -5,8 +5,10 @@ RGB against VIMA's (`textures` in shared/reference/vimabench-measured.json).
 
 VIMA's figure is the median, over the object instances wearing a texture, of each object's mean RGB in the top view
 of a first observation (lighting included, objects of >= 20 visible pixels). Ours is measured the same way with the
-scene's own renderer (World, top camera): the texture is put on each of `SHAPES` (flat dragged shapes and a block,
-as VIMA's tasks mostly show), at yaw 0 on the bare table, and the median of their mean RGBs is compared with VIMA's.
+scene's own renderer (World, top camera): the texture is put on each shape that wears it in the L1 pools VIMA's side
+was measured on (the dragged shapes for TEXTURE_SET_1, the bases for TEXTURE_SET_2, both for the rest), at yaw 0 on
+the bare table, and the median of their mean RGBs is compared with VIMA's. Our shapes map texture coordinates as
+VIMA's meshes do (shapes.py), so a shape shows the same part of the pattern as in VIMA.
 Delta is the Euclidean distance in RGB; the target is delta <= 12. `texture_rows()` is what benchmarks/fidelity.py
 folds into its table. `--sheets DIR` also writes one PNG per texture family: each texture on six shapes in our
 top view, enlarged four times (docs/fidelity/ holds them). `--scenes SEEDS` adds a cross-check measured exactly as
@@ -25,6 +27,7 @@ import numpy as np
 
 from vimagen.sim import textures as tx
 from vimagen.sim.cameras import TOP
+from vimagen.sim.partitions import SEEN_BASES, SEEN_DRAGGED_SHAPES
 from vimagen.sim.world import World
 
 _REFERENCE = Path("shared") / "reference" / "vimabench-measured.json"
@@ -35,8 +38,14 @@ REFERENCE = next(
 )
 TARGET = 12.0  # Euclidean RGB distance
 MIN_PIXELS = 20  # as VIMA's measurement: objects with fewer visible pixels are left out
-SHAPES = ("block", "round", "hexagon", "cross", "heart", "letter A", "star", "L-shaped block")
-_POSITIONS = [(x, y) for x in (0.37, 0.63) for y in (-0.33, -0.11, 0.11, 0.33)]  # two rows of four, apart
+# The shapes of the L1 pools VIMA's side was measured on (its placement-generalization settings), each once: the
+# dragged shapes in two rows of seven, the (larger) bases in a row of their own. A texture is measured on the shapes
+# that wear it there: L1 draws dragged objects' textures from TEXTURE_SET_1 and bases' from TEXTURE_SET_2 (so the
+# set-2 stripes are seen on bowls, frames, containers and squares), others (dark variants, L4-only pools) on both.
+SHAPES = SEEN_DRAGGED_SHAPES + SEEN_BASES
+_DRAGGED_AT = [(x, -0.42 + 0.14 * i) for x in (0.37, 0.63) for i in range(7)]
+_BASES_AT = [(0.5, -0.375 + 0.25 * i) for i in range(4)]
+_POSITIONS = _DRAGGED_AT  # for the crop sheets: up to 14 dragged shapes
 
 
 def reference_textures(path: Path = REFERENCE) -> dict[str, tuple[int, int, int]]:
@@ -51,19 +60,39 @@ def reference_textures(path: Path = REFERENCE) -> dict[str, tuple[int, int, int]
     return {name: tuple(v["top_mean_rgb"]) for name, v in sorted(data.items())}
 
 
-def top_view_mean(world: World, texture: str, shapes: tuple[str, ...] = SHAPES) -> tuple[float, float, float]:
-    """Median over `shapes` of each object's mean RGB in the top view, the texture on all of them."""
+def _object_means(world: World, texture: str, placed: list[tuple[str, tuple[float, float]]]) -> list[np.ndarray]:
     world.reset()
-    infos = [
-        world.add_object(shape, texture, xy, yaw=0.0)
-        for shape, xy in zip(shapes, _POSITIONS[: len(shapes)], strict=True)
-    ]
+    infos = [world.add_object(shape, texture, xy, yaw=0.0) for shape, xy in placed]
     rgb, segm = world.render(TOP)
     means = []
     for info in infos:
         mask = segm == info.obj_id
         if mask.sum() >= MIN_PIXELS:
             means.append(rgb[mask].astype(np.float64).mean(axis=0))
+    return means
+
+
+def shapes_for(texture: str) -> tuple[str, ...]:
+    """The L1 shapes that wear `texture` in VIMA's scenes (see SHAPES)."""
+    light = tx.light_name(texture)
+    if light in tx.TEXTURE_SET_1 and not tx.is_dark(texture):
+        return SEEN_DRAGGED_SHAPES
+    if light in tx.TEXTURE_SET_2 and not tx.is_dark(texture):
+        return SEEN_BASES
+    return SHAPES
+
+
+def top_view_mean(world: World, texture: str, shapes: tuple[str, ...] | None = None) -> tuple[float, float, float]:
+    """Median over `shapes` (per channel, as VIMA's figure) of each object's mean RGB in the top view, the texture
+    on all of them, at yaw 0. By default the shapes that wear it in VIMA's L1 scenes (`shapes_for`)."""
+    shapes = shapes_for(texture) if shapes is None else shapes
+    dragged = [s for s in shapes if s not in SEEN_BASES + ("pallet", "pan")]
+    bases = [s for s in shapes if s not in dragged]
+    if len(dragged) > len(_DRAGGED_AT) or len(bases) > len(_BASES_AT):
+        raise ValueError(f"at most {len(_DRAGGED_AT)} dragged shapes and {len(_BASES_AT)} bases per measurement")
+    means = _object_means(world, texture, list(zip(dragged, _DRAGGED_AT)))
+    if bases:
+        means += _object_means(world, texture, list(zip(bases, _BASES_AT)))
     return tuple(float(statistics.median(channel)) for channel in zip(*means, strict=True))
 
 

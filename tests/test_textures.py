@@ -39,9 +39,9 @@ def test_plain_colours_are_exact(name):
 
 
 @pytest.mark.parametrize("name", tx.TEXTURES)
-def test_every_texture_is_a_128_rgb_tile(name):
+def test_every_texture_is_a_square_rgb_tile(name):
     img = tx.texture_image(name)
-    assert img.shape == (128, 128, 3) and img.dtype == np.uint8
+    assert img.shape == (tx.SIZE, tx.SIZE, 3) and img.dtype == np.uint8
     assert not img.flags.writeable
     if name not in tx.PLAIN_COLOURS:
         assert img.reshape(-1, 3).std(axis=0).max() > 5, "a pattern should not be flat"
@@ -156,45 +156,65 @@ def test_polka_dot_pair_is_dots_of_the_first_colour_on_the_second(name):
     first, second = (tx.PLAIN_COLOURS[c] for c in name.removesuffix(" polka dot").split(" and "))
     img = tx.texture_image(name)
     ground, dots = _share_of(img, second), _share_of(img, first)
-    assert ground > 0.7 and 0.12 < dots < 0.22  # few large dots: about a fifth of the area
+    assert ground > 0.75 and 0.15 < dots < 0.22  # as VIMA's: a fifth of the area in dots
     n_dots, _ = cv2.connectedComponents((img == np.array(first, np.uint8)).all(axis=-1).astype(np.uint8))
-    assert 10 <= n_dots - 1 <= 30  # dots cut by the tile border count twice
+    assert 60 <= n_dots - 1 <= 85  # some seventy large dots in eleven staggered rows, as VIMA's image
 
 
 def test_plain_polka_dot_is_black_dots_on_white():
     img = tx.texture_image("polka dot")
-    assert _share_of(img, (255, 255, 255)) > 0.75 and 0.12 < (img.max(axis=-1) < 20).mean() < 0.22
+    assert _share_of(img, (255, 255, 255)) > 0.75 and 0.14 < (img.max(axis=-1) < 20).mean() < 0.2
 
 
 @pytest.mark.parametrize("name", tx.STRIPES)
-def test_stripes_are_wide_straight_bands_along_v(name):
+def test_stripes_are_twenty_vertical_bands_first_colour_first(name):
     first, second = (np.array(tx.PLAIN_COLOURS[c], np.uint8) for c in name.removesuffix(" stripe").split(" and "))
     img = tx.texture_image(name)
-    assert (img == img[:1]).all()  # every row alike: the bands run along v
+    assert (img == img[:1]).all()  # every row alike: the bands run down the image
     row = img[0]
-    assert (row[0] == first).all() and (row[-1] == second).all()  # c1 first, as VIMA's images
-    changes = np.count_nonzero(np.abs(np.diff(row.astype(int), axis=0)).sum(axis=1))
-    assert changes <= 2 * (tx.STRIPE_BANDS - 1)  # bands at most one antialiased texel apart
-    assert 0.4 < (np.abs(row.astype(int) - first).sum(axis=1) < 3).mean() < 0.5
+    assert (row[0] == first).all() and (row[-1] == second).all()  # c1 at the left edge, as VIMA's images
+    is_first = (np.abs(row.astype(int) - first).sum(axis=1) < 3).astype(int)
+    assert np.count_nonzero(np.diff(is_first)) == tx.STRIPE_BANDS - 1 == 19
+    assert 0.45 < is_first.mean() < 0.52
+
+
+@pytest.mark.parametrize("name", tx.SWIRLS)
+def test_swirl_is_a_twelve_armed_pinwheel_about_the_centre(name):
+    img = tx.texture_image(name).astype(float)
+    rgb = np.array(tx.PLAIN_COLOURS[name.removesuffix(" swirl")], float)
+    colour = (255 - img).sum(axis=-1) > 0.5 * (255 - rgb).sum()  # nearer the colour than white
+    assert 0.49 < colour.mean() < 0.55
+    t = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+    for r in (0.15, 0.3, 0.45):  # twelve arms at every radius
+        ring = colour[(tx.SIZE * (0.5 + r * np.sin(t))).astype(int), (tx.SIZE * (0.5 + r * np.cos(t))).astype(int)]
+        assert np.count_nonzero(np.diff(ring.astype(int))) in (23, 24)
 
 
 @pytest.mark.parametrize(
     "name, lo, hi",
-    [("plastic", (205, 205, 205), (240, 240, 240)), ("checkerboard", (115, 115, 105), (150, 145, 135)),
-     ("tiles", (120, 120, 110), (150, 150, 140)), ("granite", (160, 175, 170), (195, 205, 200)),
-     ("polka dot", (195, 195, 195), (225, 225, 225)), ("tiger", (120, 75, 10), (155, 105, 30)),
-     ("rainbow", (0, 150, 120), (40, 190, 160)), ("magma", (50, 10, 0), (90, 30, 15))],
+    [("plastic", (215, 215, 215), (235, 235, 235)), ("checkerboard", (125, 120, 110), (145, 140, 130)),
+     ("tiles", (125, 125, 118), (145, 145, 138)), ("granite", (165, 178, 172), (192, 205, 200)),
+     ("polka dot", (200, 200, 200), (220, 220, 220)), ("tiger", (120, 75, 10), (150, 100, 30)),
+     ("magma", (50, 10, 0), (85, 25, 12)), ("brick", (170, 110, 95), (195, 135, 118)),
+     ("wooden", (200, 160, 110), (230, 185, 135))],
 )  # fmt: skip
 def test_picture_means_are_vima_like(name, lo, hi):
     mean = tx.texture_image(name).reshape(-1, 3).mean(axis=0)
     assert (mean >= lo).all() and (mean <= hi).all(), mean
 
 
-def test_checkerboard_is_three_large_squares_across():
+def test_checkerboard_is_six_large_squares_across_light_first():
     grey = tx.texture_image("checkerboard").astype(float).mean(axis=-1)
-    centres = [grey[int((i + 0.5) * 128 / 3), int((j + 0.5) * 128 / 3)] for i in range(3) for j in range(3)]
-    light = np.array(centres).reshape(3, 3) > 130
-    assert (light == (np.add.outer(range(3), range(3)) % 2 == 0)).all()
+    centres = [grey[int((i + 0.5) * tx.SIZE / 6), int((j + 0.5) * tx.SIZE / 6)] for i in range(6) for j in range(6)]
+    light = np.array(centres).reshape(6, 6) > 130
+    assert (light == (np.add.outer(range(6), range(6)) % 2 == 0)).all()
+
+
+def test_rainbow_runs_from_magenta_at_the_top_to_red_at_the_bottom():
+    img = tx.texture_image("rainbow")
+    assert (img == img[:, :1]).all()  # constant along each row
+    hue = cv2.cvtColor(img[:, :1], cv2.COLOR_RGB2HSV)[:, 0, 0].astype(int) * 2  # degrees
+    assert 300 <= hue[2] <= 330 and hue[-2] <= 5 and 170 <= hue[int(0.45 * tx.SIZE)] <= 200  # cyan in the middle
 
 
 def test_fidelity_rows_compare_the_top_view_with_a_reference(tmp_path, world):

@@ -34,8 +34,8 @@ import numpy as np
 
 from vimagen.cache import asset_dir
 
-TEXTURE_VERSION = 1
-SIZE = 128  # texels per side of a tile
+TEXTURE_VERSION = 2
+SIZE = 256  # texels per side of a tile
 DARK_PREFIX = "dark "
 DARK_VALUE_DROP = 0.3  # HSV value lowered by this much (V in [0, 1]), as VIMA's convert_to_darker_color
 
@@ -195,26 +195,30 @@ def _rgb_image(rgb) -> np.ndarray:
     return np.broadcast_to(np.asarray(rgb, np.float64), (SIZE, SIZE, 3)).copy()
 
 
-def _staggered_lattice(columns: int, rows: int, supersample: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """Per sample, the distance to the nearest point of a staggered lattice (odd rows shifted by half a column)
-    and that point's index (row * columns + column). Indices wrap, so the lattice is seamless for even ``rows``."""
+def _uv(supersample: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Sample coordinates as fractions of the image: u to the right, v down (row order, as the image is stored)."""
     x, y = _grid(supersample)
-    dx, dy = SIZE / columns, SIZE / rows
-    best_d = np.full(x.shape, np.inf)
-    best_i = np.zeros(x.shape, int)
-    for shift in (-1, 0, 1):  # the nearest point lies in this texel's row or a neighbouring one
-        row = np.floor(y / dy) + shift
-        col = np.round(x / dx - 0.5 - 0.5 * (row % 2))
-        d = np.hypot(x - (col + 0.5 + 0.5 * (row % 2)) * dx, y - (row + 0.5) * dy)
+    return x / SIZE, y / SIZE
+
+
+def _staggered_lattice(
+    du: float, dv: float, u0: float, v0: float, aspect: float = 1.0, supersample: int = 4
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample, the distance (in u units, v scaled by ``aspect``) to the nearest point of a lattice of rows
+    ``dv`` apart from v0, points ``du`` apart from u0, odd rows shifted by half of du; and that point's index."""
+    u, v = _uv(supersample)
+    best_d = np.full(u.shape, np.inf)
+    best_i = np.zeros(u.shape, int)
+    base_row = np.floor((v - v0) / dv + 0.5)
+    for shift in (-1, 0, 1):  # the nearest point lies in this sample's row or a neighbouring one
+        row = base_row + shift
+        offset = u0 + 0.5 * du * (row % 2)
+        col = np.round((u - offset) / du)
+        d = np.hypot(u - (offset + col * du), (v - (v0 + row * dv)) * aspect)
         closer = d < best_d
         best_d = np.where(closer, d, best_d)
-        best_i = np.where(closer, (row % rows) * columns + col % columns, best_i).astype(int)
+        best_i = np.where(closer, (row + 1000) * 1000 + col + 1000, best_i).astype(int)
     return best_d, best_i
-
-
-def _staggered_dots(columns: int, rows: int, radius: float) -> np.ndarray:
-    """Antialiased mask of round dots of ``radius`` texels on a staggered lattice."""
-    return _antialias(_staggered_lattice(columns, rows)[0] < radius)
 
 
 def _teardrop(centre, length: float, angle: float, bend: float, n: int = 48) -> np.ndarray:
@@ -228,18 +232,15 @@ def _teardrop(centre, length: float, angle: float, bend: float, n: int = 48) -> 
     return np.stack([centre[0] + c * px - s * py, centre[1] + s * px + c * py], axis=1)
 
 
-def _wrapped(centre) -> list[np.ndarray]:
-    """The nine copies of a point that make a motif near the border continue across it (seamless tiles)."""
-    return [np.asarray(centre, np.float64) + (ox, oy) for ox in (-SIZE, 0, SIZE) for oy in (-SIZE, 0, SIZE)]
-
-
 # ---------------------------------------------------------------------------------------------------------
 # Families: each returns a float (SIZE, SIZE, 3) RGB image in 0..255.
 #
-# A tile is mapped once over an object's top (see shapes.py), so it is drawn at the scale VIMA-Bench's objects
-# show their texture: VIMA's meshes give the top face a third to a half of each texture image, so a VIMA pattern
-# with 20 stripes or 8 checker squares across the image shows some 7 stripes or 3 squares on an object. Colours
-# and area shares are those of VIMA-Bench's top views (vimabench-measured.json), not of its whole image files.
+# A tile is laid out as VIMA-Bench's image of that texture is: shapes.py maps it onto each shape as VIMA's mesh maps
+# VIMA's image (a kit shape's top shows about a third of it, a block's top one corner quarter), so the pattern's
+# kind, scale, orientation and layout are those of VIMA's image (20 vertical stripes, 6 x 6 checker squares, a
+# staggered lattice of polka dots, a twelve-armed pinwheel about the centre, a rainbow from magenta at the top to
+# red at the bottom), and each shape shows the part of the pattern it shows in VIMA. Colours are VIMA's colour
+# values, and shares and shades were set so the top views match VIMA's measured ones (vimabench-measured.json).
 
 
 def _plain(colour: str) -> np.ndarray:
@@ -247,43 +248,52 @@ def _plain(colour: str) -> np.ndarray:
     return _rgb_image(PLAIN_COLOURS[colour])
 
 
-STRIPE_BANDS = 6  # wide bands across the object, as VIMA's show: c1, c2, c1, c2, c1, c2 (seamless)
-STRIPE_FIRST_SHARE = 0.47  # of each pair of bands: VIMA's top views show a little less of c1 than of c2
+STRIPE_BANDS = 20  # vertical bands across the image, c1 first at the left edge, as VIMA's
+STRIPE_FIRST_SHARE = 0.5  # of each pair of bands
 
 
 def _stripe(c1: str, c2: str) -> np.ndarray:
-    """Straight bands along the object's own v axis (vertical in the top view at yaw 0), c1 first as in VIMA's."""
-    x, _ = _grid(4)
-    period = 2 * SIZE / STRIPE_BANDS
-    return _mix(_rgb(c2), _rgb(c1), _antialias(x % period < STRIPE_FIRST_SHARE * period))
+    """Straight vertical bands of equal width alternating c1 and c2, c1 at the left edge."""
+    u, _ = _uv()
+    phase = (u * STRIPE_BANDS / 2) % 1.0
+    return _mix(_rgb(c2), _rgb(c1), _antialias(phase < STRIPE_FIRST_SHARE))
 
 
-POLKA_DOT_LATTICE = (3, 4, 9.3)  # columns, rows, radius in texels: a dozen large dots on a fifth of the area
+# Staggered rows of round dots: (du, dv, u0, v0, radius in u units); the image is a little wider than tall in
+# VIMA (1920 x 1600), so in texture coordinates a dot is 1.2 times as tall as wide and rows are close together.
+POLKA_DOT_LATTICE = (0.152, 0.09, 0.042, 0.05, 0.0268)
+POLKA_DOT_ASPECT = 1.2
+
+
+def _polka_dots(radius: float | None = None) -> np.ndarray:
+    du, dv, u0, v0, r = POLKA_DOT_LATTICE
+    d, _ = _staggered_lattice(du, dv, u0, v0, aspect=1.0 / POLKA_DOT_ASPECT)
+    return _antialias(d < (radius or r))
 
 
 def _polka_pair(c1: str, c2: str) -> np.ndarray:
-    """Dots of c1 on a c2 ground: VIMA's "red and yellow polka dot" is red dots on yellow."""
-    return _mix(_rgb(c2), _rgb(c1), _staggered_dots(*POLKA_DOT_LATTICE))
+    """Dots of c1 on a c2 ground: VIMA's "red and yellow polka dot" is red dots on yellow (a fifth of the area)."""
+    return _mix(_rgb(c2), _rgb(c1), _polka_dots())
 
 
 def _polka_multi(rng: np.random.Generator) -> np.ndarray:
-    """VIMA's plain "polka dot": near-black dots on white (the name says no colour)."""
-    return _mix(WHITE, np.array([10.0, 10.0, 10.0]), _staggered_dots(*POLKA_DOT_LATTICE[:2], 8.8))
+    """VIMA's plain "polka dot": near-black dots on white, on the same lattice."""
+    return _mix(WHITE, np.array([10.0, 10.0, 10.0]), _polka_dots(0.0257))
 
 
-SWIRL_ARMS = 9  # pinwheel arms of the colour, as many of white between them
-SWIRL_HUB = (1.1 * SIZE, 0.6 * SIZE)  # just beyond the right edge: objects show wide curved bands, as VIMA's do
+SWIRL_ARMS = 12  # pinwheel arms of the colour about the image centre, as many of white between them
 SWIRL_COLOUR_SHARE = 0.52
+SWIRL_CURL = 4.4  # radians the arms turn per image width, once clear of the hub
 
 
 def _swirl(colour: str, rng: np.random.Generator, dark: bool = False) -> np.ndarray:
-    """Part of a pinwheel: wide curved bands of the colour and white, converging on a hub off the tile. A dark swirl
-    darkens only the coloured bands (VIMA's dark swirls keep their white)."""
-    x, y = _grid(4)
-    dx, dy = x - SWIRL_HUB[0], y - SWIRL_HUB[1]
-    r, theta = np.hypot(dx, dy), np.arctan2(dy, dx)
-    phase = (SWIRL_ARMS * (theta + r / 55.0) / (2 * np.pi)) % 1.0  # arms curl as they leave the hub
-    arm = _antialias(phase < SWIRL_COLOUR_SHARE)
+    """A pinwheel about the image centre: twelve arms of the colour and white, curling as they widen. A dark swirl
+    darkens only the coloured arms (VIMA's dark swirls keep their white)."""
+    u, v = _uv()
+    du, dv = u - 0.5, v - 0.5
+    r, theta = np.hypot(du, dv), np.arctan2(dv, du)
+    curl = SWIRL_CURL * r * r / (r + 0.1)  # turns slowly near the hub, then steadily
+    arm = _antialias((SWIRL_ARMS * (theta - curl) / (2 * np.pi)) % 1.0 < SWIRL_COLOUR_SHARE)
     rgb = _rgb(colour)
     if dark:
         rgb = _darken(rgb[None, None]).astype(np.float64)[0, 0]
@@ -291,6 +301,7 @@ def _swirl(colour: str, rng: np.random.Generator, dark: bool = False) -> np.ndar
 
 
 PAISLEY_PRINT = np.array([250.0, 248.0, 246.0])  # the print's white, on cloth
+PAISLEY_CELLS = (10, 9)  # motifs across and down: a fine print
 
 
 def _paisley_ground(colour: str) -> np.ndarray:
@@ -298,82 +309,82 @@ def _paisley_ground(colour: str) -> np.ndarray:
     return 0.85 * _rgb(colour) + 0.15 * 168.0
 
 
-PAISLEY_CELLS = 8  # motifs per side: a fine print, a few pixels per motif at the rendered size
-
-
 def _paisley(colour: str, rng: np.random.Generator) -> np.ndarray:
-    """A fine white print on the dyed ground: small teardrops (with a ground-coloured inner drop and an eye),
-    five-petal flowers and dots, jittered on an 8 x 8 grid, covering about a third of the area."""
+    """A fine white print on the dyed ground: teardrops (with a ground-coloured inner drop and an eye), five-petal
+    flowers and scattered dots, alternating on a jittered 10 x 9 grid, covering about two fifths of the area."""
     k = 4
     canvas = np.zeros((SIZE * k, SIZE * k), np.uint8)  # 255 print, 0 ground
-    step = SIZE / PAISLEY_CELLS
+    cols, rows = PAISLEY_CELLS
+    su, sv = SIZE / cols, SIZE / rows
+    step = min(su, sv)
 
     def disc(c, r):
         cv2.circle(canvas, tuple(np.round(c * k).astype(int).tolist()), round(r * k), 255, -1)
 
-    for row in range(PAISLEY_CELLS):
-        for col in range(PAISLEY_CELLS):
-            centre = np.array([(col + 0.5) * step, (row + 0.5) * step]) + rng.uniform(-0.2, 0.2, 2) * step
-            angle, kind = rng.uniform(0, 2 * np.pi), rng.random()
-            length, bend = rng.uniform(0.95, 1.2) * step, rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 0.8)
-            spots = rng.uniform(0, 2 * np.pi, 2)
-            for c in _wrapped(centre):
-                if kind < 0.6:  # teardrop
-                    cv2.fillPoly(canvas, [np.round(_teardrop(c, length, angle, bend) * k).astype(np.int32)], 255)
-                    inner = _teardrop(c, 0.55 * length, angle, bend)
-                    cv2.fillPoly(canvas, [np.round(inner * k).astype(np.int32)], 0)
-                    disc(c - 0.22 * length * np.array([np.cos(angle), np.sin(angle)]), 0.09 * step)
-                else:  # flower: five petals round a centre
-                    for a in angle + np.arange(5) * 2 * np.pi / 5:
-                        disc(c + 0.2 * step * np.array([np.cos(a), np.sin(a)]), 0.15 * step)
-                for a in spots:  # filler dots between motifs
-                    disc(c + 0.55 * step * np.array([np.cos(a), np.sin(a)]), 0.06 * step)
+    for row in range(rows):
+        for col in range(cols):
+            centre = np.array([(col + 0.5) * su, (row + 0.5) * sv]) + rng.uniform(-0.2, 0.2, 2) * step
+            angle, kind = rng.uniform(0, 2 * np.pi), (row + col) % 2  # alternate: an even print
+            length, bend = rng.uniform(1.0, 1.3) * step, rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 0.8)
+            if kind == 0:  # teardrop
+                cv2.fillPoly(canvas, [np.round(_teardrop(centre, length, angle, bend) * k).astype(np.int32)], 255)
+                inner = _teardrop(centre, 0.55 * length, angle, bend)
+                cv2.fillPoly(canvas, [np.round(inner * k).astype(np.int32)], 0)
+                disc(centre - 0.22 * length * np.array([np.cos(angle), np.sin(angle)]), 0.09 * step)
+            else:  # flower: five petals round a centre
+                for a in angle + np.arange(5) * 2 * np.pi / 5:
+                    disc(centre + 0.21 * step * np.array([np.cos(a), np.sin(a)]), 0.16 * step)
+            for a in rng.uniform(0, 2 * np.pi, 2):  # filler dots between motifs
+                disc(centre + 0.58 * step * np.array([np.cos(a), np.sin(a)]), 0.07 * step)
     return _mix(_paisley_ground(colour), PAISLEY_PRINT, _antialias(canvas / 255.0))
 
 
 def _brick(rng: np.random.Generator) -> np.ndarray:
-    """Running-bond salmon-red bricks (six courses of two) with light mortar joints."""
-    rows, per_row, joint = 6, 2, 3.0
-    h, w = SIZE / rows, SIZE / per_row
-    x, y = _grid(4)
-    row = np.floor(y / h).astype(int)
-    xs = x + (row % 2) * w / 2
-    col = (np.floor(xs / w) % per_row).astype(int)
-    mortar = _antialias(((y % h) < joint) | ((xs % w) < joint))
-    shade = rng.normal(1.0, 0.05, size=(rows, per_row))[row, col][::4, ::4]
-    grain = 0.92 + 0.16 * _noise(rng, 24)
-    brick = _rgb_image((180, 113, 96)) * (shade * grain)[..., None]
-    return _mix(brick, np.array([184.0, 163.0, 148.0]), mortar)
+    """Running-bond salmon-red bricks, 17 courses of six and a half, with thin light mortar joints."""
+    courses, per_course, joint = 17, 6.5, 0.011
+    u, v = _uv()
+    h, w = 1.0 / courses, 1.0 / per_course
+    course = np.floor(v / h)
+    us = u + (course % 2) * w / 2
+    brick_id = (course * 100 + np.floor(us / w)).astype(int)
+    mortar = _antialias(((v % h) < joint) | ((us % w) < joint * 0.9))
+    shade = 1.0 + 0.05 * rng.standard_normal(100 * (courses + 1))[brick_id % (100 * (courses + 1))][::4, ::4]
+    grain = 0.92 + 0.16 * _noise(rng, 60)
+    brick = _rgb_image((186, 117, 100)) * (shade * grain)[..., None]
+    return _mix(brick, np.array([190.0, 168.0, 152.0]), mortar)
 
 
 def _tiles(rng: np.random.Generator) -> np.ndarray:
-    """Round mosaic tiles on a staggered lattice (five across, six rows) in three muted colours, dark grout."""
-    columns, rows, radius = 5, 6, 11.0
+    """Penny-round mosaic: round tiles in staggered rows, thirteen across, in three muted colours; dark grout."""
     palette = np.array([(122.0, 137.0, 139.0), (171.0, 145.0, 138.0), (174.0, 186.0, 174.0)])
-    _, index = _staggered_lattice(columns, rows, supersample=1)
-    colour = palette[rng.integers(0, len(palette), size=rows * columns)][index]
-    tile = colour * (0.94 + 0.12 * _noise(rng, 20))[..., None]
-    grout = _rgb_image((84.0, 80.0, 72.0)) * (0.85 + 0.3 * _noise(rng, 30))[..., None]
-    return _mix(grout, tile, _staggered_dots(columns, rows, radius))
+    du = 1.0 / 13
+    _, index = _staggered_lattice(du, du * 0.87, du / 2, du / 2, supersample=1)
+    colours = palette[rng.integers(0, len(palette), size=4099)]  # a colour per tile, hashed by its index
+    tile = colours[index % 4099] * (0.99 + 0.12 * _noise(rng, 40))[..., None]
+    grout = _rgb_image((84.0, 80.0, 72.0)) * (0.85 + 0.3 * _noise(rng, 60))[..., None]
+    disc, _ = _staggered_lattice(du, du * 0.87, du / 2, du / 2)
+    return _mix(grout, tile, _antialias(disc < 0.43 * du))
 
 
 def _wooden(rng: np.random.Generator) -> np.ndarray:
-    """Light wood boards along v, each of its own shade, with fine streaks of grain and thin joints."""
-    boards = 4
-    x, _ = _grid()
-    board = np.floor(x / (SIZE / boards)).astype(int) % boards
-    shade = rng.normal(1.0, 0.035, size=boards)[board]
-    grain = _noise(rng, 28, 1.5)  # streaks: fine across the board, long along it
-    wood = _mix(np.array([233.0, 192.0, 144.0]), np.array([211.0, 164.0, 111.0]), _smoothstep(0.25, 0.75, grain))
-    joint = _smoothstep(0.7, 0.0, np.abs((x % (SIZE / boards)) - 0.5))  # a dark line where boards meet
-    return _mix(wood * shade[..., None], np.array([170.0, 128.0, 84.0]), joint)
+    """Light wood flooring: eight vertical boards, each cut into planks of their own shade, with fine grain."""
+    boards = 8
+    u, v = _uv(1)
+    board = np.floor(u * boards).astype(int) % boards
+    cuts = rng.uniform(0, 1, size=boards)  # where each board's planks meet
+    plank = board * 2 + ((v + cuts[board]) % 1.0 < 0.5)
+    shade = 1.0 + 0.04 * rng.standard_normal(2 * boards)[plank]
+    grain = _noise(rng, 60, 3)  # streaks: fine across a board, long along it
+    wood = _mix(np.array([233.0, 192.0, 146.0]), np.array([205.0, 158.0, 106.0]), _smoothstep(0.3, 0.75, grain))
+    joint = _smoothstep(0.004, 0.0, np.abs(((u * boards + 0.5) % 1.0) - 0.5) / boards)  # a faint line between
+    return _mix(wood * shade[..., None], np.array([190.0, 145.0, 98.0]), 0.6 * joint)
 
 
 def _granite(rng: np.random.Generator) -> np.ndarray:
     """Pale green-grey stone, mottled, with grey grains and dark blue-black specks a few texels wide."""
-    img = _mix(np.array([204.0, 217.0, 210.0]), np.array([178.0, 191.0, 188.0]), _noise(rng, 6))
+    img = _mix(np.array([204.0, 217.0, 210.0]), np.array([178.0, 191.0, 188.0]), _noise(rng, 10))
     for rgb, share in (((136, 148, 151), 0.12), ((72, 80, 90), 0.06)):
-        grains = _noise(rng, 34) + 0.4 * _noise(rng, 5)  # grains gather in clouds
+        grains = _noise(rng, 64) + 0.4 * _noise(rng, 8)  # grains gather in clouds
         img = _mix(img, np.array(rgb, np.float64), _share(grains, share))
     return img
 
@@ -381,62 +392,69 @@ def _granite(rng: np.random.Generator) -> np.ndarray:
 def _plastic(rng: np.random.Generator) -> np.ndarray:
     """Crumpled white-grey plastic film: flat facets of slightly different grey, thin bright and dark creases."""
     x, y = _grid()
-    seeds = rng.uniform(0, SIZE, size=(22, 2))
+    seeds = rng.uniform(0, SIZE, size=(40, 2))
     dx = np.abs(x[None] - seeds[:, 0, None, None])
     dy = np.abs(y[None] - seeds[:, 1, None, None])
-    d = np.hypot(np.minimum(dx, SIZE - dx), np.minimum(dy, SIZE - dy))  # distances on the torus: seamless
+    d = np.hypot(np.minimum(dx, SIZE - dx), np.minimum(dy, SIZE - dy))
     order = np.argsort(d, axis=0)
     nearest = order[0]
     d_sorted = np.take_along_axis(d, order[:2], axis=0)
     facet = rng.normal(0.0, 5.5, size=len(seeds))[nearest]
-    crease = np.exp(-(d_sorted[1] - d_sorted[0]) / 0.8)
+    crease = np.exp(-(d_sorted[1] - d_sorted[0]) / 1.2)
     bright = rng.random(len(seeds))[nearest] < 0.5  # a crease is a ridge (bright) or a fold (dark)
     grey = 224.0 + facet + np.where(bright, 20.0, -16.0) * crease
     return np.repeat(grey[..., None], 3, axis=2) - np.array([0.0, 1.0, 1.0])
 
 
 def _checkerboard(rng: np.random.Generator) -> np.ndarray:
-    """Three by three large squares of pale grey marble (at the corners) and dark slate, veined by noise."""
-    x, y = _grid(4)
-    light = _antialias((np.floor(x * 3 / SIZE) + np.floor(y * 3 / SIZE)) % 2 == 0)
-    veins = np.abs(_noise(rng, 5) - 0.5)  # marble: thin lines where the noise crosses its middle
-    marble = _mix(np.array([198.0, 192.0, 177.0]), np.array([156.0, 151.0, 140.0]), _smoothstep(0.04, 0.0, veins))
-    slate = _rgb_image((84.0, 83.0, 78.0)) * (0.9 + 0.2 * _noise(rng, 12))[..., None]
+    """Six by six squares of pale grey marble (the top-left one light) and dark slate, veined by noise."""
+    u, v = _uv()
+    light = _antialias((np.floor(u * 6) + np.floor(v * 6)) % 2 == 0)
+    veins = np.abs(_noise(rng, 12) - 0.5)  # marble: thin lines where the noise crosses its middle
+    marble = _mix(np.array([194.0, 188.0, 173.0]), np.array([152.0, 147.0, 136.0]), _smoothstep(0.03, 0.0, veins))
+    slate = _rgb_image((80.0, 79.0, 75.0)) * (0.9 + 0.2 * _noise(rng, 30))[..., None]
     return _mix(slate, marble, light)
 
 
+TIGER_STRIPES = 11  # dark stripes across the image, running down it
+TIGER_WIDTH = -0.1
+
+
 def _tiger(rng: np.random.Generator) -> np.ndarray:
-    """Orange fur with five bold wavy near-black stripes across, running along v, tapering, brown at the edges."""
-    x, y = _grid()
-    fur = _mix(np.array([228.0, 156.0, 38.0]), np.array([206.0, 134.0, 30.0]), _noise(rng, 3))
-    s = np.sin(2 * np.pi * (5 * x / SIZE + 0.12 * y / SIZE + 0.6 * _noise(rng, 1.0, 2.0)))
-    width = TIGER_WIDTH + 0.5 * _noise(rng, 1.5, 3.0)  # where high the stripe thins or breaks off
+    """Orange fur with eleven long wavy near-black stripes running down, tapering, brown at their edges."""
+    u, v = _uv(1)
+    fur = _mix(np.array([228.0, 156.0, 38.0]), np.array([206.0, 134.0, 30.0]), _noise(rng, 6))
+    s = np.sin(2 * np.pi * (TIGER_STRIPES * u + 0.15 * v + 1.2 * _noise(rng, 2.0, 4.0)))
+    width = TIGER_WIDTH + 0.5 * _noise(rng, 4.0, 6.0)  # where high the stripe thins or breaks off
     d = s - width
     img = _mix(fur, np.array([23.0, 11.0, 4.0]), _smoothstep(0.0, 0.12, d))
     return _mix(img, np.array([126.0, 82.0, 20.0]), 0.6 * np.clip(1.0 - np.abs(d + 0.08) / 0.16, 0.0, 1.0))
 
 
-TIGER_WIDTH = -0.1
-
-
 def _magma(rng: np.random.Generator) -> np.ndarray:
     """Near-black crust with dark red patches, crossed by thin wandering veins glowing orange."""
-    crust = _mix(np.array([14.0, 2.0, 1.0]), np.array([80.0, 14.0, 5.0]), _smoothstep(0.4, 0.85, _noise(rng, 5)))
-    ridge = 1.0 - np.abs(2.0 * _noise(rng, 2.5) - 1.0)  # 1 where the noise crosses its middle: wandering lines
-    ridge2 = 1.0 - np.abs(2.0 * _noise(rng, 4) - 1.0)
+    crust = _mix(np.array([14.0, 2.0, 1.0]), np.array([80.0, 14.0, 5.0]), _smoothstep(0.4, 0.85, _noise(rng, 10)))
+    ridge = 1.0 - np.abs(2.0 * _noise(rng, 6) - 1.0)  # 1 where the noise crosses its middle: wandering lines
+    ridge2 = 1.0 - np.abs(2.0 * _noise(rng, 10) - 1.0)
     glow = _smoothstep(0.82, 0.97, np.maximum(ridge, 0.92 * ridge2))
     hot = _mix(np.array([150.0, 35.0, 8.0]), np.array([235.0, 110.0, 20.0]), _smoothstep(0.9, 1.0, glow))
     return _mix(crust, hot, glow)
 
 
-RAINBOW_HUES = (136.0, 36.0)  # cv2 hue (0..180) at the top and bottom of the tile: blue through cyan to green
+# The rainbow down the image, (v, hue in degrees, HSV value): magenta at the top, through a deep blue, bright cyan,
+# a deeper green and bright yellow to red at the bottom, at full saturation.
+RAINBOW = (
+    (0.0, 315.0, 1.0), (0.12, 315.0, 1.0), (0.28, 238.0, 0.62), (0.40, 185.0, 1.0), (0.52, 170.0, 0.74),
+    (0.60, 100.0, 0.9), (0.72, 60.0, 1.0), (0.88, 0.0, 1.0), (1.0, 0.0, 1.0),
+)  # fmt: skip
 
 
 def _rainbow(rng: np.random.Generator) -> np.ndarray:
-    """A smooth hue gradient along v: the blue-cyan-green band of a rainbow that VIMA's objects mostly show."""
-    _, y = _grid()
-    hue = RAINBOW_HUES[0] + (RAINBOW_HUES[1] - RAINBOW_HUES[0]) * y / SIZE
-    hsv = np.stack([hue, np.full_like(y, 255.0), np.full_like(y, 232.0)], axis=-1)
+    """A smooth hue gradient down the image, constant along each row."""
+    _, v = _uv(1)
+    at, hue, value = zip(*RAINBOW, strict=True)
+    h = np.interp(v, at, hue) / 2.0  # cv2 hue runs 0..180
+    hsv = np.stack([h, np.full_like(v, 255.0), 255.0 * np.interp(v, at, value)], axis=-1)
     return cv2.cvtColor(np.round(hsv).astype(np.uint8), cv2.COLOR_HSV2RGB).astype(np.float64)
 
 
@@ -541,19 +559,20 @@ def mean_rgb(name: str) -> tuple[int, int, int]:
     return tuple(round(float(c)) for c in m)
 
 
-def contact_sheet(names: tuple[str, ...] | list[str] = TEXTURES, columns: int = 8) -> np.ndarray:
-    """All ``names`` in one labelled RGB image, each beside a 32-pixel copy (its rendered size)."""
-    cell_w, cell_h = SIZE + 40, SIZE + 18
+def contact_sheet(names: tuple[str, ...] | list[str] = TEXTURES, columns: int = 8, cell: int = 128) -> np.ndarray:
+    """All ``names`` in one labelled RGB image, each tile shown ``cell`` pixels wide beside a copy at a third of
+    that (about the part of it one object shows, at its rendered size)."""
+    cell_w, cell_h = cell + 48, cell + 18
     rows = -(-len(names) // columns)
     sheet = np.full((rows * cell_h, columns * cell_w, 3), 255, np.uint8)
     for k, name in enumerate(names):
         r, c = divmod(k, columns)
         y0, x0 = r * cell_h, c * cell_w
-        img = texture_image(name)
-        sheet[y0 : y0 + SIZE, x0 : x0 + SIZE] = img
-        small = cv2.resize(img, (32, 32), interpolation=cv2.INTER_AREA)
-        sheet[y0 : y0 + 32, x0 + SIZE + 4 : x0 + SIZE + 36] = small
-        cv2.putText(sheet, name, (x0, y0 + SIZE + 13), cv2.FONT_HERSHEY_PLAIN, 0.75, (0, 0, 0), 1, cv2.LINE_AA)
+        img = cv2.resize(texture_image(name), (cell, cell), interpolation=cv2.INTER_AREA)
+        sheet[y0 : y0 + cell, x0 : x0 + cell] = img
+        small = cv2.resize(img, (cell // 3, cell // 3), interpolation=cv2.INTER_AREA)
+        sheet[y0 : y0 + cell // 3, x0 + cell + 4 : x0 + cell + 4 + cell // 3] = small
+        cv2.putText(sheet, name, (x0, y0 + cell + 13), cv2.FONT_HERSHEY_PLAIN, 0.75, (0, 0, 0), 1, cv2.LINE_AA)
     return sheet
 
 
