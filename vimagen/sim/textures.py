@@ -400,9 +400,9 @@ def _plastic(rng: np.random.Generator) -> np.ndarray:
     nearest = order[0]
     d_sorted = np.take_along_axis(d, order[:2], axis=0)
     facet = rng.normal(0.0, 5.5, size=len(seeds))[nearest]
-    crease = np.exp(-(d_sorted[1] - d_sorted[0]) / 1.2)
+    crease = np.exp(-(d_sorted[1] - d_sorted[0]) / 2.0)
     bright = rng.random(len(seeds))[nearest] < 0.5  # a crease is a ridge (bright) or a fold (dark)
-    grey = 224.0 + facet + np.where(bright, 20.0, -16.0) * crease
+    grey = 227.0 + facet + np.where(bright, 24.0, -18.0) * crease
     return np.repeat(grey[..., None], 3, axis=2) - np.array([0.0, 1.0, 1.0])
 
 
@@ -416,16 +416,16 @@ def _checkerboard(rng: np.random.Generator) -> np.ndarray:
     return _mix(slate, marble, light)
 
 
-TIGER_STRIPES = 11  # dark stripes across the image, running down it
+TIGER_STRIPES = 17  # dark stripes across the image, running down it
 TIGER_WIDTH = -0.1
 
 
 def _tiger(rng: np.random.Generator) -> np.ndarray:
-    """Orange fur with eleven long wavy near-black stripes running down, tapering, brown at their edges."""
+    """Orange fur with some seventeen long wavy near-black stripes running down, tapering, brown at their edges."""
     u, v = _uv(1)
     fur = _mix(np.array([228.0, 156.0, 38.0]), np.array([206.0, 134.0, 30.0]), _noise(rng, 6))
-    s = np.sin(2 * np.pi * (TIGER_STRIPES * u + 0.15 * v + 1.2 * _noise(rng, 2.0, 4.0)))
-    width = TIGER_WIDTH + 0.5 * _noise(rng, 4.0, 6.0)  # where high the stripe thins or breaks off
+    s = np.sin(2 * np.pi * (TIGER_STRIPES * u + 0.15 * v + 1.6 * _noise(rng, 2.5, 4.0)))
+    width = TIGER_WIDTH + 0.6 * _noise(rng, 6.0, 8.0)  # where high the stripe thins or breaks off
     d = s - width
     img = _mix(fur, np.array([23.0, 11.0, 4.0]), _smoothstep(0.0, 0.12, d))
     return _mix(img, np.array([126.0, 82.0, 20.0]), 0.6 * np.clip(1.0 - np.abs(d + 0.08) / 0.16, 0.0, 1.0))
@@ -434,9 +434,9 @@ def _tiger(rng: np.random.Generator) -> np.ndarray:
 def _magma(rng: np.random.Generator) -> np.ndarray:
     """Near-black crust with dark red patches, crossed by thin wandering veins glowing orange."""
     crust = _mix(np.array([14.0, 2.0, 1.0]), np.array([80.0, 14.0, 5.0]), _smoothstep(0.4, 0.85, _noise(rng, 10)))
-    ridge = 1.0 - np.abs(2.0 * _noise(rng, 6) - 1.0)  # 1 where the noise crosses its middle: wandering lines
-    ridge2 = 1.0 - np.abs(2.0 * _noise(rng, 10) - 1.0)
-    glow = _smoothstep(0.82, 0.97, np.maximum(ridge, 0.92 * ridge2))
+    ridge = 1.0 - np.abs(2.0 * _noise(rng, 9) - 1.0)  # 1 where the noise crosses its middle: wandering lines
+    ridge2 = 1.0 - np.abs(2.0 * _noise(rng, 16) - 1.0)
+    glow = _smoothstep(0.89, 0.985, np.maximum(ridge, 0.95 * ridge2))
     hot = _mix(np.array([150.0, 35.0, 8.0]), np.array([235.0, 110.0, 20.0]), _smoothstep(0.9, 1.0, glow))
     return _mix(crust, hot, glow)
 
