@@ -293,7 +293,7 @@ def _swirl(colour: str, rng: np.random.Generator, dark: bool = False) -> np.ndar
     du, dv = u - 0.5, v - 0.5
     r, theta = np.hypot(du, dv), np.arctan2(dv, du)
     curl = SWIRL_CURL * r * r / (r + 0.1)  # turns slowly near the hub, then steadily
-    arm = _antialias((SWIRL_ARMS * (theta - curl) / (2 * np.pi)) % 1.0 < SWIRL_COLOUR_SHARE)
+    arm = _antialias((SWIRL_ARMS * (theta + curl) / (2 * np.pi)) % 1.0 < SWIRL_COLOUR_SHARE)
     rgb = _rgb(colour)
     if dark:
         rgb = _darken(rgb[None, None]).astype(np.float64)[0, 0]
@@ -301,7 +301,7 @@ def _swirl(colour: str, rng: np.random.Generator, dark: bool = False) -> np.ndar
 
 
 PAISLEY_PRINT = np.array([250.0, 248.0, 246.0])  # the print's white, on cloth
-PAISLEY_CELLS = (10, 9)  # motifs across and down: a fine print
+PAISLEY_CELLS = (14, 12)  # motifs across and down: a fine print
 
 
 def _paisley_ground(colour: str) -> np.ndarray:
@@ -311,7 +311,7 @@ def _paisley_ground(colour: str) -> np.ndarray:
 
 def _paisley(colour: str, rng: np.random.Generator) -> np.ndarray:
     """A fine white print on the dyed ground: teardrops (with a ground-coloured inner drop and an eye), five-petal
-    flowers and scattered dots, alternating on a jittered 10 x 9 grid, covering about two fifths of the area."""
+    flowers and scattered dots, alternating on a jittered 14 x 12 grid, covering about two fifths of the area."""
     k = 4
     canvas = np.zeros((SIZE * k, SIZE * k), np.uint8)  # 255 print, 0 ground
     cols, rows = PAISLEY_CELLS
