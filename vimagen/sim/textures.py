@@ -539,7 +539,9 @@ def texture_path(name: str) -> Path:
         return path
     img = texture_image(name)
     path.parent.mkdir(parents=True, exist_ok=True)
-    ok, png = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    # Uncompressed: PyBullet decodes every texture again after each resetSimulation, and a stored PNG decodes
+    # about twice as fast as a compressed one (~2 ms for a 256-texel tile).
+    ok, png = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 0])
     if not ok:
         raise RuntimeError(f"could not encode texture {name!r} as PNG")
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
