@@ -18,9 +18,7 @@ def test_names_are_the_49_of_vima():
     assert "red and yellow stripe" in tx.TEXTURES and "yellow and red stripe" not in tx.TEXTURES
     assert "blue and purple polka dot" in tx.TEXTURES and "polka dot" in tx.TEXTURES
     assert sum(n.endswith(" stripe") for n in tx.TEXTURES) == 10
-    assert (
-        sum(n.endswith(" polka dot") for n in tx.TEXTURES) == 10
-    )  # pairs; "polka dot" is the multicolour one
+    assert sum(n.endswith(" polka dot") for n in tx.TEXTURES) == 10  # pairs; "polka dot" is the multicolour one
     assert sum(n.endswith(" swirl") for n in tx.TEXTURES) == 5
     assert sum(n.endswith(" paisley") for n in tx.TEXTURES) == 5
 
@@ -41,9 +39,9 @@ def test_plain_colours_are_exact(name):
 
 
 @pytest.mark.parametrize("name", tx.TEXTURES)
-def test_every_texture_is_a_128_rgb_tile(name):
+def test_every_texture_is_a_square_rgb_tile(name):
     img = tx.texture_image(name)
-    assert img.shape == (128, 128, 3) and img.dtype == np.uint8
+    assert img.shape == (tx.SIZE, tx.SIZE, 3) and img.dtype == np.uint8
     assert not img.flags.writeable
     if name not in tx.PLAIN_COLOURS:
         assert img.reshape(-1, 3).std(axis=0).max() > 5, "a pattern should not be flat"
@@ -81,7 +79,7 @@ def _value(img):
     return img.astype(np.float64).max(axis=-1)
 
 
-@pytest.mark.parametrize("name", tx.DARKENABLE_TEXTURES)
+@pytest.mark.parametrize("name", [n for n in tx.DARKENABLE_TEXTURES if n not in tx.SWIRLS])
 def test_dark_variant_lowers_hsv_value_by_0_3(name):
     light, dark = tx.texture_image(name), tx.texture_image(tx.dark_name(name))
     drop = _value(light) - _value(dark)
@@ -92,6 +90,17 @@ def test_dark_variant_lowers_hsv_value_by_0_3(name):
     hsv_d = cv2.cvtColor(dark, cv2.COLOR_RGB2HSV).astype(int)
     if name in tx.PLAIN_COLOURS:  # hue and saturation kept
         assert abs(hsv_l[0, 0, 0] - hsv_d[0, 0, 0]) <= 2 and abs(hsv_l[0, 0, 1] - hsv_d[0, 0, 1]) <= 3
+
+
+@pytest.mark.parametrize("name", tx.SWIRLS)
+def test_dark_swirl_darkens_its_colour_and_keeps_its_white(name):
+    light, dark = tx.texture_image(name), tx.texture_image(tx.dark_name(name))
+    white = (light == 255).all(axis=-1)
+    colour = np.array(tx.PLAIN_COLOURS[name.removesuffix(" swirl")], np.uint8)
+    arm = (light == colour).all(axis=-1)
+    assert 0.4 < white.mean() < 0.5 and 0.45 < arm.mean() < 0.55
+    assert (dark[white] == 255).all()
+    assert (dark[arm] == tx.texture_image("dark " + name.removesuffix(" swirl"))[0, 0]).all()
 
 
 def test_dark_red_matches_vima_formula():
@@ -136,3 +145,98 @@ def test_contact_sheet(tmp_path):
     sheet = tx.contact_sheet(names)
     assert sheet.ndim == 3 and sheet.shape[2] == 3 and sheet.dtype == np.uint8
     assert cv2.imwrite(str(tmp_path / "sheet.png"), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+
+
+def _share_of(img, rgb):
+    return (img == np.array(rgb, np.uint8)).all(axis=-1).mean()
+
+
+@pytest.mark.parametrize("name", tx.POLKA_DOT_PAIRS)
+def test_polka_dot_pair_is_dots_of_the_first_colour_on_the_second(name):
+    first, second = (tx.PLAIN_COLOURS[c] for c in name.removesuffix(" polka dot").split(" and "))
+    img = tx.texture_image(name)
+    ground, dots = _share_of(img, second), _share_of(img, first)
+    assert ground > 0.75 and 0.15 < dots < 0.22  # as VIMA's: a fifth of the area in dots
+    n_dots, _ = cv2.connectedComponents((img == np.array(first, np.uint8)).all(axis=-1).astype(np.uint8))
+    assert 60 <= n_dots - 1 <= 85  # some seventy large dots in eleven staggered rows, as VIMA's image
+
+
+def test_plain_polka_dot_is_black_dots_on_white():
+    img = tx.texture_image("polka dot")
+    assert _share_of(img, (255, 255, 255)) > 0.75 and 0.14 < (img.max(axis=-1) < 20).mean() < 0.2
+
+
+@pytest.mark.parametrize("name", tx.STRIPES)
+def test_stripes_are_twenty_vertical_bands_first_colour_first(name):
+    first, second = (np.array(tx.PLAIN_COLOURS[c], np.uint8) for c in name.removesuffix(" stripe").split(" and "))
+    img = tx.texture_image(name)
+    assert (img == img[:1]).all()  # every row alike: the bands run down the image
+    row = img[0]
+    assert (row[0] == first).all() and (row[-1] == second).all()  # c1 at the left edge, as VIMA's images
+    is_first = (np.abs(row.astype(int) - first).sum(axis=1) < 3).astype(int)
+    assert np.count_nonzero(np.diff(is_first)) == tx.STRIPE_BANDS - 1 == 19
+    assert 0.45 < is_first.mean() < 0.52
+
+
+@pytest.mark.parametrize("name", tx.SWIRLS)
+def test_swirl_is_a_twelve_armed_pinwheel_about_the_centre(name):
+    img = tx.texture_image(name).astype(float)
+    rgb = np.array(tx.PLAIN_COLOURS[name.removesuffix(" swirl")], float)
+    colour = (255 - img).sum(axis=-1) > 0.5 * (255 - rgb).sum()  # nearer the colour than white
+    assert 0.49 < colour.mean() < 0.55
+    t = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+    for r in (0.15, 0.3, 0.45):  # twelve arms at every radius
+        ring = colour[(tx.SIZE * (0.5 + r * np.sin(t))).astype(int), (tx.SIZE * (0.5 + r * np.cos(t))).astype(int)]
+        assert np.count_nonzero(np.diff(ring.astype(int))) in (23, 24)
+
+
+@pytest.mark.parametrize(
+    "name, lo, hi",
+    [("plastic", (215, 215, 215), (235, 235, 235)), ("checkerboard", (125, 120, 110), (145, 140, 130)),
+     ("tiles", (125, 125, 118), (145, 145, 138)), ("granite", (165, 178, 172), (192, 205, 200)),
+     ("polka dot", (200, 200, 200), (220, 220, 220)), ("tiger", (120, 75, 10), (150, 100, 30)),
+     ("magma", (50, 10, 0), (85, 25, 12)), ("brick", (170, 110, 95), (195, 135, 118)),
+     ("wooden", (200, 160, 110), (230, 185, 135))],
+)  # fmt: skip
+def test_picture_means_are_vima_like(name, lo, hi):
+    mean = tx.texture_image(name).reshape(-1, 3).mean(axis=0)
+    assert (mean >= lo).all() and (mean <= hi).all(), mean
+
+
+def test_checkerboard_is_six_large_squares_across_light_first():
+    grey = tx.texture_image("checkerboard").astype(float).mean(axis=-1)
+    centres = [grey[int((i + 0.5) * tx.SIZE / 6), int((j + 0.5) * tx.SIZE / 6)] for i in range(6) for j in range(6)]
+    light = np.array(centres).reshape(6, 6) > 130
+    assert (light == (np.add.outer(range(6), range(6)) % 2 == 0)).all()
+
+
+def test_rainbow_runs_from_magenta_at_the_top_to_red_at_the_bottom():
+    img = tx.texture_image("rainbow")
+    assert (img == img[:, :1]).all()  # constant along each row
+    hue = cv2.cvtColor(img[:, :1], cv2.COLOR_RGB2HSV)[:, 0, 0].astype(int) * 2  # degrees
+    assert 300 <= hue[2] <= 330 and hue[-2] <= 5 and 170 <= hue[int(0.45 * tx.SIZE)] <= 200  # cyan in the middle
+
+
+def test_fidelity_rows_compare_the_top_view_with_a_reference(tmp_path, world):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "fidelity_textures.py"
+    spec = importlib.util.spec_from_file_location("fidelity_textures", path)
+    ft = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ft)
+    ref = tmp_path / "ref.json"
+    textures = {"red": [239, 81, 83], "red and yellow polka dot": [0, 0, 0]}
+    ref.write_text(
+        json.dumps({"textures": {k: {"top_mean_rgb": v, "objects_measured": 1} for k, v in textures.items()}})
+    )
+    rows = {r["check"]: r for r in ft.texture_rows(ref, world)}
+    assert set(rows) == {"texture red", "texture red and yellow polka dot"}
+    assert all(set(r) == {"check", "ours", "vima", "delta", "target", "ok"} for r in rows.values())
+    red = rows["texture red"]
+    assert red["ok"] and red["delta"] <= 5 and red["vima"] == (239, 81, 83)
+    dots = rows["texture red and yellow polka dot"]
+    assert not dots["ok"] and dots["ours"][1] > 150  # a yellow ground: high green
+    with pytest.raises(FileNotFoundError, match="--reference"):
+        ft.reference_textures(tmp_path / "missing.json")
