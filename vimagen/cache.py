@@ -6,9 +6,13 @@ import os
 from pathlib import Path
 
 
+def cache_root() -> Path:
+    """``$VIMAGEN_CACHE``, default ``~/.cache/vimagen``."""
+    return Path(os.environ.get("VIMAGEN_CACHE") or Path.home() / ".cache" / "vimagen")
+
+
 def asset_dir(kind: str, version: int, source: str) -> Path:
-    """``$VIMAGEN_CACHE`` (default ``~/.cache/vimagen``) + ``/assets/v<version>-<hash>/<kind>``, where the hash is
-    of the generating module's source file, so a changed drawing never meets files older code left behind."""
+    """``cache_root()`` + ``/assets/v<version>-<hash>/<kind>``, where the hash is of the generating module's source
+    file, so a changed drawing never meets files older code left behind."""
     digest = hashlib.sha256(Path(source).read_bytes()).hexdigest()[:12]
-    root = os.environ.get("VIMAGEN_CACHE") or Path.home() / ".cache" / "vimagen"
-    return Path(root) / "assets" / f"v{version}-{digest}" / kind
+    return cache_root() / "assets" / f"v{version}-{digest}" / kind

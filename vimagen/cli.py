@@ -1,6 +1,17 @@
-"""The `vimagen` command line."""
+"""The `vimagen` command line.
+
+Every command reports a mistake in its input, an unusable path (a file in the way, read-only or full storage) or
+a damaged input as one line on stderr and a non-zero exit, never a traceback (VIMAGEN_DEBUG=1 shows it).
+"""
 from __future__ import annotations
 
+import errno
+import functools
+import json
+import os
+import signal
+import sys
+import threading
 import time
 from pathlib import Path
 
@@ -9,21 +20,189 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
+from vimagen import __version__
 from vimagen.sim.partitions import DEFAULT_SEED, PARTITION_TASKS, PARTITIONS, check_partition
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  rich_markup_mode=None,  # click's plain help: no "<bool>" column, one-line usage errors
                   help="Generate VIMA-style tabletop robot data and the conversation datasets trained on it.")
-console = Console()
-err_console = Console(stderr=True)
+console = Console(highlight=False)
+err_console = Console(stderr=True, highlight=False)
+SEED_MAX = 2 ** 63 - 1  # seeds are stored as int64
+LOG_WIDTH = 400  # columns of tables and lines when stdout is a log file or a pipe, not a terminal
 
 
 class UsageError(Exception):
     """A mistake in the command's input: reported as one line, exit code 2."""
 
 
+class Stopped(KeyboardInterrupt):
+    """SIGTERM (scancel, kill, a container stopping): handled like Ctrl-C, so workers stop and temporaries go."""
+
+
 def fail(message: str, code: int = 2) -> None:
     err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
+
+
+def note(message: str) -> None:
+    err_console.print(f"note: {message}", highlight=False, soft_wrap=True, markup=False)
+
+
+def plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+def _fit_consoles() -> None:
+    """A log file or a pipe gets whole lines and full-width tables (rich would wrap them at 80 columns)."""
+    for c in (console, err_console):
+        c.width = None if c.file.isatty() else LOG_WIDTH  # rich reads sys.stdout/stderr as they are now
+        c.soft_wrap = not c.file.isatty()
+
+
+def os_error_line(err: OSError, fix: str = "choose another --out", resumable: bool = False) -> str:
+    """One line naming what could not be written (or read), why, and what to do."""
+    from vimagen.cache import cache_root
+
+    path = err.filename or ""
+    if err.filename2:
+        path = f"{path} -> {err.filename2}"
+    if path and Path(str(err.filename)).resolve().is_relative_to(cache_root().resolve()):
+        fix = "set VIMAGEN_CACHE to a writable directory"
+    why = {
+        errno.ENOSPC: "no space left on the device",
+        errno.EDQUOT: "disk quota exceeded",
+        errno.EROFS: "the file system is read-only",
+        errno.EACCES: "permission denied",
+        errno.EPERM: "operation not permitted",
+        errno.ENOTDIR: "a part of the path is a file, not a directory",
+        errno.EEXIST: "a file is in the way",
+        errno.EISDIR: "it is a directory",
+        errno.ENOENT: "no such file or directory (it cannot be created there)",
+    }.get(err.errno, err.strerror or str(err))
+    if err.errno in (errno.ENOSPC, errno.EDQUOT):
+        fix = "free some space and run the same command again" + (" to resume" if resumable else "")
+    elif resumable:
+        fix += " (or fix it and run the same command again to resume)"
+    return f"cannot write {path}: {why}; {fix}" if path else f"{why}; {fix}"
+
+
+def one_line_errors(fix: str = "choose another --out", resumable: bool = False):
+    """Wrap a command: OSError, damaged inputs and SIGTERM become one line and an exit code, not a traceback."""
+
+    def wrap(command):
+        @functools.wraps(command)
+        def run(*args, **kwargs):
+            _fit_consoles()
+            main = threading.current_thread() is threading.main_thread()
+            previous = signal.signal(signal.SIGTERM, _sigterm) if main else None
+            try:
+                return command(*args, **kwargs)
+            except OSError as err:
+                if os.environ.get("VIMAGEN_DEBUG"):
+                    raise
+                fail(os_error_line(err, fix, resumable), code=1)
+            except Stopped:
+                fail("stopped by SIGTERM; run the same command again to resume", code=128 + signal.SIGTERM)
+            except KeyboardInterrupt:
+                fail("interrupted; run the same command again to resume", code=130)
+            finally:
+                if main:
+                    signal.signal(signal.SIGTERM, previous)
+
+        return run
+
+    return wrap
+
+
+_MAIN_PID = os.getpid()
+
+
+def _sigterm(signum, frame) -> None:
+    if os.getpid() != _MAIN_PID:  # a forked worker (convert's pool): leave through its finally blocks, quietly
+        raise SystemExit(128 + signum)
+    raise Stopped()
+
+
+def _version(value: bool) -> None:
+    if value:
+        console.print(f"vimagen {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, metavar="",
+                                       help="Print the version and exit.")) -> None:
+    """Generate VIMA-style tabletop robot data and the conversation datasets trained on it."""
+
+
+def check_seed(seed: int, span: int = 0, option: str = "--seed") -> None:
+    """Refuse a seed before anything is written: negative, or past int64 once the job's `span` is added."""
+    if seed < 0:
+        raise UsageError(f"{option} must be >= 0 (got {seed})")
+    if seed > SEED_MAX - span:
+        raise UsageError(f"{option} must be at most {SEED_MAX - span} (got {seed}): seeds are stored as int64 "
+                         f"and this job uses seeds up to {option} + {span}")
+
+
+def check_workers(workers: int | None, option: str = "--workers") -> int | None:
+    """Refuse 0 or fewer; above the cores this process may use, say so and use every core (more only slows)."""
+    from vimagen.generation.backends import default_workers
+
+    if workers is None:
+        return None
+    if workers < 1:
+        raise UsageError(f"{option} must be at least 1 (got {workers})")
+    cores = default_workers()
+    if workers > cores:
+        note(f"{option} {workers} is more than the {cores} cores this process may use; running {cores}")
+        return cores
+    return workers
+
+
+def check_writable_cache() -> None:
+    """The asset cache must be writable before a run starts (its workers would each fail later)."""
+    import tempfile
+
+    from vimagen.cache import cache_root
+
+    root = cache_root()
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=root).close()
+    except OSError as err:
+        raise UsageError(f"cannot write the asset cache {root}: {err.strerror}; set VIMAGEN_CACHE to a writable "
+                         f"directory") from None
+
+
+def check_out_path(out: Path, option: str = "--out", directory: bool = True) -> None:
+    """An output path that cannot be made: a file where a directory must be (itself or a parent)."""
+    if directory and out.exists() and not out.is_dir():
+        raise UsageError(f"{option} {out} is a file; give a directory")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise UsageError(f"{option} {out}: {parent} is a file, not a directory; choose another {option}")
+            break
+
+
+def is_conversion(path: Path) -> bool:
+    meta = path / "meta.json"
+    try:
+        return path.is_dir() and json.loads(meta.read_text()).get("kind") == "conversations"
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def check_dataset_dir(path: Path, command: str) -> None:
+    """`stats` and `validate` take a directory of `vimagen generate`: say what was given instead."""
+    if path.is_file():
+        raise UsageError(f"{path} is one shard, not a dataset directory; give its directory: vimagen {command} "
+                         f"{path.parent}")
+    if not path.exists():
+        raise UsageError(f"dataset {path} does not exist; give a directory made by `vimagen generate`")
+    if not path.is_dir():
+        raise UsageError(f"{path} is not a directory; give a directory made by `vimagen generate`")
 
 
 def parse_tasks(spec: str, partition: str) -> tuple[str, ...]:
@@ -43,20 +222,36 @@ def parse_tasks(spec: str, partition: str) -> tuple[str, ...]:
 
 
 @app.command()
-def tasks() -> None:
+@one_line_errors()
+def tasks(as_json: bool = typer.Option(False, "--json", metavar="", help="One JSON list of the tasks, for programs."),
+          ) -> None:
     """List the registered tasks: group, end effector, step budget, partitions and prompt template."""
     from vimagen.sim.tasks import TASKS
 
+    records = [{"task": name, "group": cls.group, "end_effector": cls.end_effector, "max_steps": cls.max_steps,
+                "partitions": [p for p in PARTITIONS if name in PARTITION_TASKS[p]], "template": cls.template}
+               for name, cls in TASKS.items()]
+    if as_json:
+        sys.stdout.write(json.dumps(records, indent=2) + "\n")
+        return
+    if not console.is_terminal:  # a pipe or a file: tab-separated, whole names, one task a line
+        sys.stdout.write("\t".join(("task", "group", "end_effector", "steps", *PARTITIONS, "template")) + "\n")
+        for r in records:
+            marks = ["x" if p in r["partitions"] else "" for p in PARTITIONS]
+            sys.stdout.write("\t".join((r["task"], r["group"], r["end_effector"], str(r["max_steps"]), *marks,
+                                        r["template"])) + "\n")
+        return
     table = Table(title="vimagen tasks")
     for col in ("task", "group", "end effector", "steps", *PARTITIONS, "prompt template"):
         table.add_column(col, overflow="fold")
-    for name, cls in TASKS.items():
-        marks = ["x" if name in PARTITION_TASKS[p] else "" for p in PARTITIONS]
-        table.add_row(name, cls.group, cls.end_effector, str(cls.max_steps), *marks, cls.template)
+    for r in records:
+        marks = ["x" if p in r["partitions"] else "" for p in PARTITIONS]
+        table.add_row(r["task"], r["group"], r["end_effector"], str(r["max_steps"]), *marks, r["template"])
     console.print(table)
 
 
 @app.command()
+@one_line_errors(resumable=True)
 def generate(
     tasks: str = typer.Option("all", help="Comma list of task names, or 'all' (every task of the partition)."),
     n: int = typer.Option(100, help="Total number of successful episodes, spread evenly over the tasks "
@@ -68,32 +263,38 @@ def generate(
     workers: int = typer.Option(None, help="Worker processes, each with its own PyBullet world (default: every "
                                            "core); with --backend ray, the CPUs of the local Ray it starts."),
     backend: str = typer.Option("local", help="local (worker processes) or ray (Ray tasks; the ray extra)."),
-    ray_address: str = typer.Option(None, help="Ray cluster to run on (default: start a local Ray)."),
+    ray_address: str = typer.Option(None, help="Ray cluster to run on, host:port or ray://host:port (default: "
+                                               "start a local Ray)."),
     shard_index: int = typer.Option(0, help="Which part of a job split with --num-shards this run makes "
                                             "(e.g. $SLURM_ARRAY_TASK_ID)."),
     num_shards: int = typer.Option(1, help="Split the job into this many independent runs; `vimagen merge` "
                                            "joins their outputs."),
     unit_size: int = typer.Option(50, help="Episodes per shard (this decides the seeds, like --seed)."),
-    overwrite: bool = typer.Option(False, help="Replace an output made with other options."),
+    overwrite: bool = typer.Option(False, "--overwrite", metavar="",
+                                   help="Replace an output made with other options."),
 ) -> None:
     """Run the oracle and record successful episodes as Parquet shards, in parallel and resumably."""
     from vimagen.generation.backends import make_backend
-    from vimagen.generation.generate import GenerationError, Job, run_job
+    from vimagen.generation.generate import SEED_STRIDE, GenerationError, Job, run_job
     from vimagen.generation.manifest import load_manifest
-    from vimagen.generation.progress import GenerationProgress
+    from vimagen.generation.progress import make_progress
     from vimagen.recorder import GenerationConfig
 
-    try:
+    try:  # every option is checked before anything is written
         check_partition(partition)
         names = parse_tasks(tasks, partition)
         if n < 1:
             raise UsageError(f"--n must be at least 1 (got {n})")
-        job = Job(GenerationConfig(names, partition, n, DEFAULT_SEED[partition] if seed is None else seed),
-                  unit_size, shard_index, num_shards)
-        runner = make_backend(backend, workers, ray_address)
+        first = DEFAULT_SEED[partition] if seed is None else seed
+        check_seed(first)
+        job = Job(GenerationConfig(names, partition, n, first), unit_size, shard_index, num_shards)
+        check_seed(first, max(u.first_seed - first for u in job.all_units()) + SEED_STRIDE - 1)
+        check_out_path(out)
+        check_writable_cache()
+        runner = make_backend(backend, check_workers(workers), ray_address)
     except (UsageError, ValueError) as err:
         fail(str(err))
-    display = GenerationProgress(console, job)
+    display = make_progress(console, job)
     t0 = time.perf_counter()
     already: list[bool] = []
 
@@ -110,36 +311,46 @@ def generate(
         fail(str(err))
     except GenerationError as err:
         fail(f"{err}; finished units are kept: run the same command again to resume", code=1)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         try:
             kept = load_manifest(out)
-            what = f"with {kept.episodes} episodes in {len(kept.units)} of {kept.units_planned} shards"
-        except ValueError:
+            what = f"with {plural(kept.episodes, 'episode')} in {len(kept.units)} of " \
+                   f"{plural(kept.units_planned, 'shard')}"
+        except (ValueError, OSError):
             what = "before the first shard"
-        fail(f"interrupted {what}; run the same command again to resume", code=130)
+        how = ("stopped by SIGTERM", 128 + signal.SIGTERM) if isinstance(err, Stopped) else ("interrupted", 130)
+        fail(f"{how[0]} {what}; run the same command again to resume", code=how[1])
     tried = sum(r.seeds_tried for r in manifest.units.values())
     part = f" (shard {shard_index} of {num_shards}: `vimagen merge` joins them)" if num_shards > 1 else ""
     done = "was already complete: nothing to do" if already[0] else \
         f"this run took {time.perf_counter() - t0:.1f} s"
-    console.print(f"{out} holds {manifest.episodes} episodes ({manifest.actions} actions){part}; {done}; "
-                  f"oracle success {100 * manifest.episodes / max(tried, 1):.1f}%")
+    console.print(f"{out} holds {plural(manifest.episodes, 'episode')} ({plural(manifest.actions, 'action')})"
+                  f"{part}; {done}; oracle success {100 * manifest.episodes / max(tried, 1):.1f}%")
 
 
 @app.command()
+@one_line_errors()
 def stats(dataset: Path = typer.Argument(..., help="A generated dataset directory.")) -> None:
     """Episodes and actions per task and partition, oracle successes and failures, sizes."""
     from vimagen.generation.stats import COLUMNS, dataset_stats, rows
 
     try:
+        check_dataset_dir(dataset, "stats")
+        if is_conversion(dataset):
+            raise UsageError(f"{dataset} is a conversion (of `vimagen convert`), not a generated dataset; its "
+                             f"meta.json has its counts; run `vimagen stats` on its source dataset")
         result = dataset_stats(dataset)
-    except FileNotFoundError as err:
+    except (UsageError, ValueError) as err:
         fail(str(err))
+    if result.manifest is None and not result.groups:
+        fail(f"{dataset} is not a dataset of `vimagen generate` (no manifest.json, no shards); give the --out "
+             f"directory of a generate run")
     table = Table(title=str(dataset), box=box.SIMPLE_HEAD, pad_edge=False)
     for col in COLUMNS:
         table.add_column(col, justify="left" if col in ("task", "partition") else "right", no_wrap=True)
     for i, row in enumerate(rows(result)):
         table.add_row(*row, end_section=i == len(result.groups) - 1)
-    (console if console.is_terminal else Console(width=140)).print(table)  # pipes and files get every column
+    console.print(table)
     m = result.manifest
     if m is not None:
         state = "complete" if m.complete else f"incomplete: {len(m.units)} of {m.units_planned} shards"
@@ -148,22 +359,45 @@ def stats(dataset: Path = typer.Argument(..., help="A generated dataset director
         console.print(f"  failure x{count}: {reason}", highlight=False)
 
 
+def _being_written(dataset: Path) -> bool:
+    """Whether a `vimagen generate` holds the output's lock now (it is running)."""
+    import fcntl
+
+    fd = os.open(dataset, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+
+
 @app.command()
+@one_line_errors()
 def validate(dataset: Path = typer.Argument(..., help="A generated (or converted) dataset directory.")) -> None:
     """Check every shard (schema, images, T+1 observations, actions in the workspace) and the manifest."""
     from vimagen.generation.validate import validate as check
+    from vimagen.quiet import silenced
 
-    if not dataset.is_dir():
-        fail(f"dataset {dataset} does not exist")
-    problems = check(dataset)
+    try:
+        check_dataset_dir(dataset, "validate")
+    except UsageError as err:
+        fail(str(err))
+    if _being_written(dataset):
+        fail(f"{dataset} is being written by a running `vimagen generate` (it holds the output's lock); validate "
+             f"it once that run has ended", code=1)
+    with silenced(2):  # libpng prints its own "libpng error:" lines; every problem is reported below
+        problems = check(dataset)
     for problem in problems:
         err_console.print(problem, highlight=False, soft_wrap=True, markup=False)
     if problems:
-        fail(f"{dataset}: {len(problems)} problem{'s' if len(problems) > 1 else ''}", code=1)
+        fail(f"{dataset}: {plural(len(problems), 'problem')}", code=1)
     console.print(f"{dataset}: valid")
 
 
 @app.command()
+@one_line_errors()
 def merge(
     out: Path = typer.Argument(..., help="The merged dataset directory (must not exist yet)."),
     inputs: list[Path] = typer.Argument(..., help="The outputs of every --shard-index of one command."),
@@ -172,34 +406,52 @@ def merge(
     from vimagen.generation.merge import merge as join
 
     try:
+        check_out_path(out, "OUT")
         manifest = join(out, inputs)
-    except ValueError as err:
+    except (UsageError, ValueError) as err:
         fail(str(err))
-    console.print(f"merged {len(inputs)} outputs into {out}: {manifest.episodes} episodes in "
-                  f"{len(manifest.units)} shards")
+    console.print(f"merged {len(inputs)} outputs into {out}: {plural(manifest.episodes, 'episode')} in "
+                  f"{plural(len(manifest.units), 'shard')}")
 
 
 @app.command()
+@one_line_errors(fix="choose another --out")
 def show(
     dataset: Path = typer.Argument(..., help="A generated dataset directory or one shard."),
     episode: int = typer.Option(0, help="Index of the episode (in shard order)."),
-    out: Path = typer.Option(Path("episode.png"), help="Where to write the contact sheet (PNG)."),
+    out: Path = typer.Option(Path("episode.png"), help="Where to write the contact sheet (.png or .jpg)."),
 ) -> None:
     """Draw one episode as a contact sheet: prompt, prompt assets, every observation, actions drawn on them."""
     from vimagen.dataset import load_episode
-    from vimagen.show import contact_sheet, write_png
+    from vimagen.quiet import silenced
+    from vimagen.show import IMAGE_SUFFIXES, DamagedEpisode, contact_sheet, write_image
 
     try:
+        if out.is_dir():
+            raise UsageError(f"--out {out} is a directory; give a file name, e.g. --out {out / 'episode.png'}")
+        if out.suffix.lower() not in IMAGE_SUFFIXES:
+            raise UsageError(f"--out {out}: give a .png or .jpg name")
+        check_out_path(out, directory=False)
+        if is_conversion(dataset):
+            raise UsageError(f"{dataset} is a conversion (of `vimagen convert`); `vimagen show` draws the episodes "
+                             f"of its source dataset")
         row = load_episode(dataset, episode)
-    except (FileNotFoundError, IndexError, ValueError) as err:
+        if "observations" not in row:
+            raise UsageError(f"{dataset} holds no episodes (it is not a shard of `vimagen generate`)")
+        with silenced(2):  # libpng's own "libpng error:" lines; a damaged image is reported below
+            sheet = contact_sheet(row)
+    except DamagedEpisode as err:
+        fail(f"episode {episode} of {dataset} is damaged ({err}); run `vimagen validate` on the dataset and "
+             f"regenerate the shard it names", code=1)
+    except (FileNotFoundError, IndexError, ValueError, UsageError) as err:
         fail(str(err))
-    write_png(out, contact_sheet(row))
-    console.print(f"wrote {out} ({row['episode_id']}: {len(row['actions'])} actions)")
+    write_image(out, sheet)
+    console.print(f"wrote {out} ({row['episode_id']}: {plural(len(row['actions']), 'action')})")
 
 
 # Conversion commands live with the converters; their modules import nothing heavy until a command runs.
 from converters.cli import convert as _convert  # noqa: E402
-from converters.cli import export as _export
+from converters.cli import export as _export  # noqa: E402
 
 app.command("convert")(_convert)
 app.command("export")(_export)

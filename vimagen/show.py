@@ -1,6 +1,7 @@
 """Contact sheet of one episode: the prompt, its assets, each observation in both views, actions drawn on them."""
 from __future__ import annotations
 
+import os
 import textwrap
 from pathlib import Path
 
@@ -13,6 +14,19 @@ from vimagen.sim.cameras import CAMERAS
 _PAD = 6
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 _PICK, _PLACE = (255, 60, 60), (40, 200, 255)
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")  # cv2 picks the encoding from the name
+JPEG_QUALITY = 90
+
+
+class DamagedEpisode(ValueError):
+    """An image of the episode does not decode (a damaged shard)."""
+
+
+def _image(cell: dict, what: str) -> np.ndarray:
+    try:
+        return image(cell)
+    except (ValueError, cv2.error, TypeError):
+        raise DamagedEpisode(f"its {what} image does not decode") from None
 
 
 def _label(img: np.ndarray, text: str) -> np.ndarray:
@@ -52,14 +66,14 @@ def contact_sheet(row: dict) -> np.ndarray:
     for i, line in enumerate(lines):
         cv2.putText(text, line, (4, 14 + 16 * i), _FONT, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
     blocks = [text]
-    assets = [_label(image(a[f"rgb_{v}"]), f"{{{a['name']}}} {a['type']} {v}")
+    assets = [_label(_image(a[f"rgb_{v}"], f"prompt asset {a['name']} {v}"), f"{{{a['name']}}} {a['type']} {v}")
               for a in row["prompt_assets"] for v in ("front", "top")]
     for i in range(0, len(assets), 4):
         blocks.append(_row(assets[i: i + 4], width))
     for t, obs in enumerate(row["observations"]):
         tiles = []
         for view in ("front", "top"):
-            img = image(obs[f"rgb_{view}"]).copy()
+            img = _image(obs[f"rgb_{view}"], f"observation {t} {view}").copy()
             if t < len(row["actions"]):
                 _draw_action(img, view, row["actions"][t], t)
             tiles.append(_label(img, f"obs {t} {view}" + (f" -> action {t + 1}" if t < len(row["actions"]) else "")))
@@ -67,10 +81,23 @@ def contact_sheet(row: dict) -> np.ndarray:
     return np.vstack([np.vstack([b, np.full((_PAD, width, 3), 255, np.uint8)]) for b in blocks])
 
 
-def write_png(path: str | Path, rgb: np.ndarray) -> None:
+def write_image(path: str | Path, rgb: np.ndarray) -> None:
+    """Write `rgb` as PNG or JPEG, as the name says; the file appears complete or not at all."""
     path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in IMAGE_SUFFIXES:
+        raise ValueError(f"{path}: give a .png or .jpg name")
+    params = [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY] if suffix != ".png" else []
+    ok, buf = cv2.imencode(suffix, rgb[:, :, ::-1], params)
+    if not ok:
+        raise ValueError(f"cannot encode the contact sheet as {suffix}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    if not cv2.imwrite(str(tmp), rgb[:, :, ::-1]):
-        raise OSError(f"cannot write {path}")
-    tmp.replace(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_bytes(buf.tobytes())
+        tmp.replace(path)
+    except OSError as err:  # name the file asked for, not the temporary
+        raise OSError(err.errno, err.strerror, str(path)) from None
+    finally:
+        if tmp.exists():
+            tmp.unlink()

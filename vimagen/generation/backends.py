@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import os
 import queue
+import socket
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,8 +37,13 @@ def default_workers() -> int:
 
 @dataclass(frozen=True)
 class WorkerFailed:
+    """A worker's exception; an OSError travels as its parts, raised again in the parent."""
+
     worker: int
     message: str
+    errno: int | None = None
+    strerror: str | None = None
+    filename: str | None = None
 
 
 # --------------------------------------------------------------------------------------------- local
@@ -88,6 +94,8 @@ class LocalBackend:
                                                   f"command again to resume") from None
                     continue
                 if isinstance(event, WorkerFailed):
+                    if event.errno is not None:
+                        raise OSError(event.errno, event.strerror, event.filename)
                     raise GenerationError(f"worker {event.worker}: {event.message}")
                 if isinstance(event, UnitResult):
                     left -= 1
@@ -131,11 +139,15 @@ class RayBackend:
 
         started = not ray.is_initialized()
         if started:
-            if self.address:
-                ray.init(address=self.address, log_to_driver=False, logging_level=logging.WARNING)
-            else:
-                ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False,
-                         logging_level=logging.WARNING)
+            try:
+                if self.address:
+                    ray.init(address=self.address, log_to_driver=False, logging_level=logging.WARNING)
+                else:
+                    ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False,
+                             logging_level=logging.WARNING)
+            except (ConnectionError, RuntimeError, TimeoutError) as err:
+                where = f"the Ray cluster at {self.address}" if self.address else "a local Ray"
+                raise GenerationError(f"cannot start on {where}: {str(err).splitlines()[0]}") from None
         progress = Queue(actor_options={"num_cpus": 0})
         task = ray.remote(num_cpus=1, max_retries=2)(_ray_unit)
         refs = {task.remote(u, config, progress): u for u in units}
@@ -192,6 +204,40 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
             tmp.unlink()
 
 
+RAY_CONNECT_SECONDS = 25.0
+_RAY_PROBE = "import logging, sys, ray; ray.init(address=sys.argv[1], logging_level=logging.ERROR); ray.shutdown()"
+
+
+def check_ray_address(address: str | None, timeout: float = RAY_CONNECT_SECONDS) -> None:
+    """Refuse a Ray address where no cluster answers, within `timeout` seconds and before the run writes
+    anything: ray.init itself retries for minutes. A port that refuses fails at once; anything else is tried
+    by a child process that joins the cluster and leaves."""
+    import subprocess
+    import sys
+
+    if not address or address == "auto":
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        raise ValueError(f"--ray-address {address!r} is not host:port or ray://host:port")
+    fix = ("start one with `ray start --head` and give the address it prints, or leave --ray-address out to "
+           "start a local Ray")
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout).close()
+    except OSError as err:
+        why = "no answer" if isinstance(err, TimeoutError) else (err.strerror or str(err)).lower()
+        raise ValueError(f"--ray-address {address}: cannot reach a Ray cluster there ({why}); {fix}") from None
+    try:
+        probe = subprocess.run([sys.executable, "-c", _RAY_PROBE, address], capture_output=True, text=True,
+                               timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise ValueError(f"--ray-address {address}: no Ray cluster answered within {timeout:.0f} s; {fix}") from None
+    if probe.returncode != 0:
+        lines = [ln for ln in probe.stderr.splitlines() if ln.strip()]
+        why = lines[-1].strip() if lines else f"exit code {probe.returncode}"
+        raise ValueError(f"--ray-address {address}: not a Ray cluster that can be joined ({why}); {fix}")
+
+
 def make_backend(name: str, workers: int | None = None, ray_address: str | None = None):
     if name not in BACKENDS:
         raise ValueError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
@@ -201,5 +247,6 @@ def make_backend(name: str, workers: int | None = None, ray_address: str | None 
         raise ValueError(f"--workers must be at least 1 (got {workers})")
     if name == "ray":
         import_ray()
+        check_ray_address(ray_address)
         return RayBackend(ray_address, workers)
     return LocalBackend(workers)

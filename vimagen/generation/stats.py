@@ -10,6 +10,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
@@ -52,7 +53,8 @@ class DatasetStats:
 
 
 def dataset_stats(path: str | Path) -> DatasetStats:
-    """Stats of a dataset directory; FileNotFoundError if it does not exist."""
+    """Stats of a dataset directory; FileNotFoundError if it does not exist, ValueError naming an unreadable
+    shard."""
     path = Path(path)
     if not path.is_dir():
         raise FileNotFoundError(f"dataset {path} does not exist")
@@ -62,7 +64,11 @@ def dataset_stats(path: str | Path) -> DatasetStats:
         manifest = None
     groups: dict[tuple[str, str], GroupStats] = {}
     for shard in sorted(path.glob("*.parquet")):
-        table = pq.ParquetFile(shard).read(columns=["task", "partition", "actions"])
+        try:
+            table = pq.ParquetFile(shard).read(columns=["task", "partition", "actions"])
+        except (pa.ArrowException, OSError) as err:
+            raise ValueError(f"{shard} is not a readable episode shard ({str(err).splitlines()[0]}); run "
+                             f"`vimagen validate {path}` and generate the dataset's missing shards again") from None
         lengths = pc.list_value_length(table["actions"]).to_pylist()
         seen = set()
         for task, partition, n in zip(table["task"].to_pylist(), table["partition"].to_pylist(), lengths):

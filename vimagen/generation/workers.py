@@ -33,6 +33,8 @@ def main(index: int, parent: int, todo, events, out_dir: str, config: dict) -> N
             events.put(drive(iter_unit(unit, Path(out_dir), config, world, index), events.put))
     except SystemExit:
         raise
+    except OSError as err:  # storage (full, read-only, the cache): the parent says it in one line
+        events.put(WorkerFailed(index, str(err), err.errno, err.strerror, err.filename))
     except BaseException as err:  # reported to the parent, which stops the run
         if not isinstance(err, GenerationError):
             traceback.print_exc()  # the worker shares the parent's stderr
