@@ -16,10 +16,10 @@ FORMAT_HELP = (
 )
 
 
-def _fail(message: str) -> None:
+def _fail(message: str, code: int = 2) -> None:
     from vimagen.cli import fail
 
-    fail(message)
+    fail(message, code)
 
 
 def _exports(spec: str | None) -> list[str]:
@@ -58,27 +58,37 @@ def convert(
     ),
     answer: str = typer.Option("multi", help="multi (all remaining actions, LLaRA's default) or single."),
     seed: int = typer.Option(0, help="Seed of the auxiliary questions' template draws and of the mix."),
-    workers: int = typer.Option(min(2, os.cpu_count() or 1), help="Processes, one shard each at a time."),
+    workers: int = typer.Option(min(2, os.cpu_count() or 1), help="Processes, one shard each at a time (at most "
+                                                                    "one per core)."),
     export: str = typer.Option(
         None, "--export", help="Also write OUT/llara and/or OUT/internvl (comma list: llara, internvl)."
     ),
 ) -> None:
     """Convert recorded episodes to a conversation dataset (Parquet shards with Features + meta.json)."""
-    from vimagen.cli import console
+    from vimagen.cli import UsageError, check_out_path, check_seed, check_workers, console
 
+    from .card import write_card
     from .convert import ConvertOptions, convert_dataset, write_meta
     from .episodes import ConvertError
     from .export import export_conversion
 
     t0 = time.perf_counter()
-    try:
+    try:  # every option is checked before anything is written
         targets = _exports(export)
+        check_seed(seed)
+        workers = check_workers(workers)
+        check_out_path(out)
         options = ConvertOptions(format, answer, image_order, max_history, mix, seed)
-        meta = convert_dataset(dataset, out, options, workers=max(1, workers))
+        options.resolved()
+    except (ConvertError, UsageError) as err:
+        _fail(str(err))
+    try:
+        meta = convert_dataset(dataset, out, options, workers=workers)
     except ConvertError as err:
         _fail(str(err))
     meta["command"] = " ".join(shlex.quote(a) for a in ["vimagen", *sys.argv[1:]])
     write_meta(out / "meta.json", meta)
+    write_card(out, meta)
     sets = ", ".join(f"{k} {v}" for k, v in meta["sets"].items())
     console.print(
         f"wrote {meta['samples']} samples ({sets}) from {meta['episodes']} episodes to {out} in "
@@ -102,22 +112,41 @@ def export(
     ),
     format: str = typer.Option(..., "--format", help="vima (VIMA's released layout), llara or internvl."),
     out: Path = typer.Option(..., "--out", help="Output directory (must not exist yet)."),
+    layout: str = typer.Option(
+        "zip",
+        help="vima only: zip (OUT/vima.zip as VIMA released it, what LLaRA's notebook reads), folders "
+        "(its unpacked folders) or both.",
+    ),
 ) -> None:
     """Write a dataset in another layout: VIMA's episode folders, LLaRA's JSON, InternVL's meta + JSONL."""
-    from vimagen.cli import console
+    from vimagen.cli import UsageError, check_out_path, console
+    from vimagen.generation.stats import human_bytes
+    from vimagen.quiet import silenced
 
     from .episodes import ConvertError
     from .export import EXPORTS, export_conversion
-    from .vima_export import export_vima
+    from .vima_export import LAYOUTS, export_vima
 
     t0 = time.perf_counter()
     try:
-        if format == "vima":
-            n, what = export_vima(dataset, out), "episodes"
-        elif format in EXPORTS:
-            n, what = export_conversion(dataset, out, format), "samples"
-        else:
+        if format not in ("vima", *EXPORTS):
             raise ConvertError(f"unknown export format {format!r}; choose vima, llara or internvl")
-    except ConvertError as err:
+        if layout not in LAYOUTS:
+            raise ConvertError(f"unknown --layout {layout!r}; choose one of {', '.join(LAYOUTS)}")
+        if format != "vima" and layout != "zip":
+            raise ConvertError("--layout applies to --format vima only")
+        check_out_path(out)
+        if out.exists():
+            raise ConvertError(f"export target {out} already exists; choose another --out or remove it")
+        if format == "vima":
+            with silenced(2):  # libpng's own lines for a damaged image; the error below names the shard
+                n, what = export_vima(dataset, out, layout), "episodes"
+        else:
+            n, what = export_conversion(dataset, out, format), "samples"
+    except (ConvertError, UsageError) as err:
         _fail(str(err))
-    console.print(f"exported {n} {what} to {out} ({format}) in {time.perf_counter() - t0:.1f} s")
+    size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
+    console.print(
+        f"exported {n} {what} to {out} ({format}{', ' + layout if format == 'vima' else ''}; "
+        f"{human_bytes(size)}) in {time.perf_counter() - t0:.1f} s"
+    )

@@ -10,6 +10,12 @@
 
 Pickles hold plain Python and numpy values only. Episodes are numbered per task in dataset order. The whole
 export is built in a temporary directory and renamed when complete.
+
+Layouts: "folders" is the tree above; "zip" is `<out>/vima.zip` holding the same files under `vima_v6/` (the
+root of VIMA's released vima.zip, which LLaRA's split files name, e.g. "vima_v6/rotate/000000"), so LLaRA's
+conversion notebook reads it as it reads VIMA's: entries `<root>/<task>/<index>/<file>` and
+`<root>/<task>/metadata.pkl`, no directory entries. Pickles are deflated (segmentation stacks shrink ~50x),
+JPEG frames stored as they are; entry times are fixed, so the same dataset gives the same zip bytes.
 """
 
 from __future__ import annotations
@@ -17,15 +23,22 @@ from __future__ import annotations
 import os
 import pickle
 import shutil
+import zipfile
 from collections import defaultdict
 from pathlib import Path
 
+import cv2
 import numpy as np
+import pyarrow as pa
 
 from .episodes import ConvertError, decode_png, read_episodes, shard_paths
 from .export import image_file_bytes, write_file
 
 VIEWS = ("front", "top")
+LAYOUTS = ("zip", "folders", "both")
+ZIP_NAME = "vima.zip"
+ZIP_ROOT = "vima_v6"
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 ACTION_KEYS = ("pose0_position", "pose0_rotation", "pose1_position", "pose1_rotation")
 VIMA_EE = {"suction": 0, "spatula": 1}  # obs["ee"] values
 ACTION_BOUNDS = {
@@ -90,8 +103,32 @@ def episode_files(row: dict, end_effector: str, ee_index: int) -> dict[str, byte
     return files
 
 
-def export_vima(dataset: str | Path, out: str | Path) -> int:
+class _Sink:
+    """Where episode files go: the folder tree, the zip, or both."""
+
+    def __init__(self, tmp: Path, layout: str):
+        self.tmp = tmp
+        self.folders = layout in ("folders", "both")
+        self.zip = zipfile.ZipFile(tmp / ZIP_NAME, "w") if layout in ("zip", "both") else None
+
+    def write(self, rel: str, data: bytes) -> None:
+        if self.folders:
+            write_file(self.tmp / rel, data)
+        if self.zip is not None:
+            info = zipfile.ZipInfo(f"{ZIP_ROOT}/{rel}", date_time=_ZIP_TIME)
+            info.compress_type = zipfile.ZIP_STORED if rel.endswith(".jpg") else zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            self.zip.writestr(info, data)
+
+    def close(self) -> None:
+        if self.zip is not None:
+            self.zip.close()
+
+
+def export_vima(dataset: str | Path, out: str | Path, layout: str = "zip") -> int:
     """Write every episode of `dataset` to `out` (must not exist) in VIMA's layout; returns the count."""
+    if layout not in LAYOUTS:
+        raise ConvertError(f"unknown layout {layout!r}; choose one of {', '.join(LAYOUTS)}")
     shards = shard_paths(dataset)
     out = Path(out)
     if out.exists():
@@ -101,23 +138,33 @@ def export_vima(dataset: str | Path, out: str | Path) -> int:
     stats: dict[str, dict] = defaultdict(lambda: {"steps": [], "seeds": []})
     try:
         tmp.mkdir(parents=True)
-        for shard in shards:
-            for ep in read_episodes(shard, full=True):
-                task = stats[ep.task]
-                folder = tmp / ep.task / f"{len(task['steps']):06d}"
-                for name, data in episode_files(ep.row, ep.end_effector, VIMA_EE[ep.end_effector]).items():
-                    write_file(folder / name, data)
-                task["steps"].append(len(ep.actions))
-                task["seeds"].append(ep.seed)
-        for name, task in stats.items():
-            meta = {
-                "n_steps_min": min(task["steps"]),
-                "n_steps_max": max(task["steps"]),
-                "n_steps_mean": float(np.mean(task["steps"])),
-                "seed_min": min(task["seeds"]),
-                "seed_max": max(task["seeds"]),
-            }
-            write_file(tmp / name / "metadata.pkl", pickle.dumps(meta))
+        sink = _Sink(tmp, layout)
+        try:
+            for shard in shards:
+                try:
+                    for ep in read_episodes(shard, full=True):
+                        task = stats[ep.task]
+                        folder = f"{ep.task}/{len(task['steps']):06d}"
+                        for name, data in episode_files(ep.row, ep.end_effector, VIMA_EE[ep.end_effector]).items():
+                            sink.write(f"{folder}/{name}", data)
+                        task["steps"].append(len(ep.actions))
+                        task["seeds"].append(ep.seed)
+                except (ValueError, cv2.error, pa.ArrowException) as err:
+                    if str(shard) in str(err):  # says which shard already
+                        raise
+                    raise ConvertError(f"{shard} is damaged ({str(err).splitlines()[0]}); run `vimagen validate` "
+                                       f"on the dataset and generate that shard again") from None
+            for name, task in stats.items():
+                meta = {
+                    "n_steps_min": int(min(task["steps"])),
+                    "n_steps_max": int(max(task["steps"])),
+                    "n_steps_mean": float(np.mean(task["steps"])),
+                    "seed_min": int(min(task["seeds"])),
+                    "seed_max": int(max(task["seeds"])),
+                }
+                sink.write(f"{name}/metadata.pkl", pickle.dumps(meta))
+        finally:
+            sink.close()
         os.replace(tmp, out)
     finally:
         if tmp.exists():

@@ -9,6 +9,7 @@ import errno
 import functools
 import json
 import os
+import re
 import signal
 import sys
 import threading
@@ -29,6 +30,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
 console = Console(highlight=False)
 err_console = Console(stderr=True, highlight=False)
 SEED_MAX = 2 ** 63 - 1  # seeds are stored as int64
+_TEMP = re.compile(r"(^|/)\.([^/]+?)\.tmp-\d+$")  # recorder.temp_name and the exports' temporary directories
 LOG_WIDTH = 400  # columns of tables and lines when stdout is a log file or a pipe, not a terminal
 
 
@@ -64,7 +66,7 @@ def os_error_line(err: OSError, fix: str = "choose another --out", resumable: bo
     """One line naming what could not be written (or read), why, and what to do."""
     from vimagen.cache import cache_root
 
-    path = err.filename or ""
+    path = _TEMP.sub(r"\1\2", str(err.filename)) if err.filename else ""  # the file meant, not its temporary
     if err.filename2:
         path = f"{path} -> {err.filename2}"
     if path and Path(str(err.filename)).resolve().is_relative_to(cache_root().resolve()):
@@ -82,8 +84,6 @@ def os_error_line(err: OSError, fix: str = "choose another --out", resumable: bo
     }.get(err.errno, err.strerror or str(err))
     if err.errno in (errno.ENOSPC, errno.EDQUOT):
         fix = "free some space and run the same command again" + (" to resume" if resumable else "")
-    elif resumable:
-        fix += " (or fix it and run the same command again to resume)"
     return f"cannot write {path}: {why}; {fix}" if path else f"{why}; {fix}"
 
 
@@ -101,6 +101,8 @@ def one_line_errors(fix: str = "choose another --out", resumable: bool = False):
             except OSError as err:
                 if os.environ.get("VIMAGEN_DEBUG"):
                     raise
+                if not err.filename and kwargs.get("out") is not None:  # pyarrow's errors name no file
+                    err = OSError(err.errno, err.strerror or str(err), str(kwargs["out"]))
                 fail(os_error_line(err, fix, resumable), code=1)
             except Stopped:
                 fail("stopped by SIGTERM; run the same command again to resume", code=128 + signal.SIGTERM)
@@ -453,8 +455,8 @@ def show(
 from converters.cli import convert as _convert  # noqa: E402
 from converters.cli import export as _export  # noqa: E402
 
-app.command("convert")(_convert)
-app.command("export")(_export)
+app.command("convert")(one_line_errors(resumable=True)(_convert))
+app.command("export")(one_line_errors()(_export))
 
 
 def main() -> None:  # pragma: no cover

@@ -54,9 +54,13 @@ reason in `manifest.json`), most frequent first:
 
 ```python
 import datasets
-ds = datasets.load_dataset("parquet", data_files="{out_dir.name}/*.parquet", split="train")
+ds = datasets.load_dataset("{out_dir}", split="train")
 ep = ds[0]  # prompt, prompt_assets, observations (RGB and segmentation, front and top), actions, objects
 ```
+
+`{out_dir}` is the `--out` this directory was made with: run the snippet from the directory where
+`vimagen generate` ran, or give this directory's own path. The card's `configs` make `load_dataset` read the
+Parquet shards here.
 
 Every row is one episode: T actions and T + 1 observations (256x128 PNG images, segmentation values are PyBullet
 body ids listed in `objects`), suction or spatula `end_effector`, the drawn `task_info` and the generation

@@ -34,8 +34,10 @@ def main(index: int, parent: int, todo, events, out_dir: str, config: dict) -> N
     except SystemExit:
         raise
     except OSError as err:  # storage (full, read-only, the cache): the parent says it in one line
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # nothing is half-written now; the parent's stop is quiet
         events.put(WorkerFailed(index, str(err), err.errno, err.strerror, err.filename))
     except BaseException as err:  # reported to the parent, which stops the run
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
         if not isinstance(err, GenerationError):
             traceback.print_exc()  # the worker shares the parent's stderr
         events.put(WorkerFailed(index, str(err) if isinstance(err, GenerationError) else
