@@ -416,15 +416,15 @@ def test_exports_llara_internvl_and_vima(small_dataset, converted, tmp_path):
     ivl_meta = json.loads((tmp_path / "ivl" / "internvl_meta.json").read_text())
     entry = ivl_meta["vimagen_d-inbc"]
     assert entry["length"] == meta["samples"] and entry["repeat_time"] == 1
-    lines = [json.loads(x) for x in Path(entry["annotation"]).read_text().splitlines()]
+    lines = [json.loads(x) for x in (tmp_path / "ivl" / entry["annotation"]).read_text().splitlines()]
     first = lines[0]
     assert first["conversations"][0]["value"].startswith("<image>\n<task>") and "<image0>" not in json.dumps(
         first
     )
-    assert (Path(entry["root"]) / first["image"]).exists()
+    assert (tmp_path / "ivl" / entry["root"] / first["image"]).exists()
 
     result = runner.invoke(
-        app, ["export", str(small_dataset), "--format", "vima", "--out", str(tmp_path / "vima")]
+        app, ["export", str(small_dataset), "--format", "vima", "--layout", "folders", "--out", str(tmp_path / "vima")]
     )
     assert result.exit_code == 0, result.output
     folder = tmp_path / "vima" / "rotate" / "000000"
