@@ -82,8 +82,21 @@ def convert(
         options.resolved()
     except (ConvertError, UsageError) as err:
         _fail(str(err))
+    done = {"shards": 0, "samples": 0, "printed": time.perf_counter()}
+
+    def progress(name: str, counts: dict) -> None:  # a line every few seconds: logs see the run move
+        from vimagen.generation.progress import PLAIN_SECONDS
+
+        done["shards"] += 1
+        done["samples"] += sum(counts.values())
+        now = time.perf_counter()
+        if now - done["printed"] >= PLAIN_SECONDS:
+            done["printed"] = now
+            console.print(f"converted {done['shards']} shards ({done['samples']} samples) in {now - t0:.0f} s; "
+                          f"last {name}", highlight=False, soft_wrap=True)
+
     try:
-        meta = convert_dataset(dataset, out, options, workers=workers)
+        meta = convert_dataset(dataset, out, options, workers=workers, on_shard=progress)
     except ConvertError as err:
         _fail(str(err))
     meta["command"] = " ".join(shlex.quote(a) for a in ["vimagen", *sys.argv[1:]])

@@ -17,7 +17,7 @@ import traceback
 
 def main(index: int, parent: int, todo, events, out_dir: str, config: dict) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _sigterm)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # until the world exists nothing can be half-written
     _die_with_parent(parent)
     from pathlib import Path
 
@@ -28,6 +28,7 @@ def main(index: int, parent: int, todo, events, out_dir: str, config: dict) -> N
 
     config = GenerationConfig(**{**config, "tasks": tuple(config["tasks"])})
     world = World()
+    signal.signal(signal.SIGTERM, _sigterm)  # from here a stop leaves through the shard writer's cleanup
     try:
         while (unit := todo.get()) is not None:
             events.put(drive(iter_unit(unit, Path(out_dir), config, world, index), events.put))
@@ -43,9 +44,10 @@ def main(index: int, parent: int, todo, events, out_dir: str, config: dict) -> N
         events.put(WorkerFailed(index, str(err) if isinstance(err, GenerationError) else
                                 f"{type(err).__name__}: {err}"))
     finally:
-        world.close()
-        # Past here nothing is half-written: a SIGTERM during interpreter shutdown may simply end the process.
+        # Past here nothing is half-written: a SIGTERM while the world closes or the interpreter shuts down
+        # simply ends the process (raising inside PyBullet's teardown would print "Exception ignored").
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        world.close()
 
 
 def _die_with_parent(parent: int) -> None:
