@@ -5,8 +5,7 @@
   VIMA stored its frames) and "<episode>/rgb_front/a_<name>.png" for prompt assets (PNG, as LLaRA unpacked
   them).
 - internvl: InternVL's fine-tuning data: a meta JSON ({name: {"root", "annotation", "data_augment",
-  "repeat_time", "length"}}; root and annotation relative to the meta file's directory: run InternVL's
-  training from the export directory, or prefix them), one JSONL line per sample with "<image>" placeholders (LLaRA's "<imageK>" tokens
+  "repeat_time", "length"}}), one JSONL line per sample with "<image>" placeholders (LLaRA's "<imageK>" tokens
   are rewritten; their order must be the images' order), and the same image files under images/.
 The export is built in a temporary directory and renamed when complete.
 """
@@ -125,8 +124,8 @@ def export_conversion(conv: str | Path, out: str | Path, target: str) -> int:
         if target == "internvl":
             internvl_meta = {
                 name: {
-                    "root": "images/",  # relative to this file, so the export can move
-                    "annotation": listing.name,
+                    "root": str(out / "images") + "/",
+                    "annotation": str(out / listing.name),
                     "data_augment": False,
                     "repeat_time": 1,
                     "length": n,

@@ -301,14 +301,10 @@ def run_job(out_dir: Path, job: Job, backend: Backend, overwrite: bool = False,
     out_dir.mkdir(parents=True, exist_ok=True)
     with locked(out_dir):
         manifest = open_output(out_dir, job, overwrite)
-        pending = dispatch_order([u for u in job.units() if u.shard_name not in manifest.units])
-        if not pending and manifest.complete and (out_dir / META).exists() and (out_dir / CARD).exists():
-            if on_start is not None:  # finished already: write nothing, so read-only storage resumes too
-                on_start(manifest)
-            return manifest
         manifest.save(out_dir)
         if on_start is not None:
             on_start(manifest)
+        pending = dispatch_order([u for u in job.units() if u.shard_name not in manifest.units])
         t0, before = time.perf_counter(), manifest.wall_seconds
         try:
             if pending:
