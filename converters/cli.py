@@ -124,12 +124,12 @@ def export(
         ..., help="vima: a dataset of `vimagen generate`; llara, internvl: a conversion of `vimagen convert`."
     ),
     format: str = typer.Option(..., "--format", help="vima (VIMA's released layout), llara or internvl."),
-    out: Path = typer.Option(..., "--out", help="Output directory (must not exist yet)."),
     layout: str = typer.Option(
         "zip",
         help="vima only: zip (OUT/vima.zip as VIMA released it, what LLaRA's notebook reads), folders "
         "(its unpacked folders) or both.",
     ),
+    out: Path = typer.Option(..., "--out", help="Output directory (must not exist yet)."),
 ) -> None:
     """Write a dataset in another layout: VIMA's episode folders, LLaRA's JSON, InternVL's meta + JSONL."""
     from vimagen.cli import UsageError, check_out_path, console
