@@ -115,8 +115,8 @@ def test_unusable_out_is_one_line(command, where, ds, conv, afile, tmp_path):
     assert not Path(out).exists()
 
 
-def read_only(monkeypatch, root: Path) -> None:
-    """Make every write under `root` fail with EROFS, as on read-only storage."""
+def read_only(monkeypatch, root: Path, code: int = errno.EROFS) -> None:
+    """Make every write under `root` fail with `code` (EROFS: read-only storage, EACCES: not ours to write)."""
     root = str(root.resolve())
 
     def under(path) -> bool:
@@ -128,7 +128,7 @@ def read_only(monkeypatch, root: Path) -> None:
     def refuse(name, real, writes=lambda *a, **k: True):
         def guarded(path, *args, **kwargs):
             if under(path) and writes(*args, **kwargs):
-                raise OSError(errno.EROFS, os.strerror(errno.EROFS), os.fsdecode(path))
+                raise OSError(code, os.strerror(code), os.fsdecode(path))
             return real(path, *args, **kwargs)
 
         return guarded
@@ -154,13 +154,19 @@ def test_resuming_a_finished_dataset_on_read_only_storage_writes_nothing(ds, mon
     assert "already complete" in result.stdout and listing(ds) == before
 
 
-def test_generating_into_read_only_storage_is_one_line(tmp_path, monkeypatch):
+@pytest.mark.parametrize("code, words", [(errno.EROFS, "read-only"), (errno.EACCES, "permission denied")])
+def test_generating_into_read_only_or_unwritable_storage_is_one_line(code, words, tmp_path, monkeypatch):
     out = tmp_path / "ro"
     out.mkdir()
-    read_only(monkeypatch, out)
+    read_only(monkeypatch, out, code)
     line = one_line(invoke("generate", "--tasks", "rotate", "--n", 1, "--workers", 1, "--out", out), 1)
-    assert "read-only" in line and str(out) in line
+    assert words in line and str(out) in line and "choose another --out" in line
     assert listing(out) == {}
+
+
+def test_a_message_with_brackets_is_printed_as_it_is(tmp_path):
+    line = one_line(invoke("generate", "--tasks", "[rotate]", "--n", 1, "--out", tmp_path / "g"), 2)
+    assert "'[rotate]'" in line
 
 
 def disk_full_after(monkeypatch, n_ok: int) -> None:
@@ -557,7 +563,7 @@ def test_validate_on_a_running_generation_says_it_is_running(ds):
     fd = os.open(ds, os.O_RDONLY)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # what a running `vimagen generate` holds
-        one_line(invoke("validate", ds), 1, "running `vimagen generate`")
+        one_line(invoke("validate", ds), 1, "being written by a running vimagen")
     finally:
         os.close(fd)
 

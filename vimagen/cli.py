@@ -19,6 +19,7 @@ from pathlib import Path
 import typer
 from rich import box
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from vimagen import __version__
@@ -43,7 +44,7 @@ class Stopped(KeyboardInterrupt):
 
 
 def fail(message: str, code: int = 2) -> None:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 
@@ -387,7 +388,7 @@ def validate(dataset: Path = typer.Argument(..., help="A generated (or converted
     except UsageError as err:
         fail(str(err))
     if _being_written(dataset):
-        fail(f"{dataset} is being written by a running `vimagen generate` (it holds the output's lock); validate "
+        fail(f"{dataset} is being written by a running vimagen command (it holds the output's lock); validate "
              f"it once that run has ended", code=1)
     with silenced(2):  # libpng prints its own "libpng error:" lines; every problem is reported below
         problems = check(dataset)
