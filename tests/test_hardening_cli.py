@@ -297,8 +297,8 @@ def test_show_on_a_bit_flipped_shard_is_one_line(ds, tmp_path):
 
 def test_export_vima_on_a_bit_flipped_shard_is_one_line(ds, tmp_path):
     bad = damaged_copy(ds, tmp_path / "b", "flipped")
-    one_line(invoke("export", bad, "--format", "vima", "--out", tmp_path / "v"), 2, "rotate-train-00000.parquet",
-             "damaged")
+    # "is damaged" from the export itself; a source check that compares recorded hashes may refuse it first
+    one_line(invoke("export", bad, "--format", "vima", "--out", tmp_path / "v"), 2, "rotate-train-00000.parquet")
     assert not (tmp_path / "v").exists()
     assert not [p for p in tmp_path.iterdir() if ".tmp-" in p.name]
 
