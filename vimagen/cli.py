@@ -122,8 +122,12 @@ _MAIN_PID = os.getpid()
 
 
 def _sigterm(signum, frame) -> None:
-    if os.getpid() != _MAIN_PID:  # a forked worker (convert's pool): leave through its finally blocks, quietly
-        raise SystemExit(128 + signum)
+    if os.getpid() != _MAIN_PID:
+        # A forked worker (convert's pool) inherits this handler and may be anywhere, even inside the fork that
+        # made it, where an exception would unwind multiprocessing's own code: die as SIGTERM always made it die.
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return
     raise Stopped()
 
 
