@@ -424,7 +424,7 @@ def test_exports_llara_internvl_and_vima(small_dataset, converted, tmp_path):
     assert (tmp_path / "ivl" / entry["root"] / first["image"]).exists()
 
     result = runner.invoke(
-        app, ["export", str(small_dataset), "--format", "vima", "--out", str(tmp_path / "vima")]
+        app, ["export", str(small_dataset), "--format", "vima", "--layout", "folders", "--out", str(tmp_path / "vima")]
     )
     assert result.exit_code == 0, result.output
     folder = tmp_path / "vima" / "rotate" / "000000"
