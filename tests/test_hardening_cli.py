@@ -77,6 +77,30 @@ def afile(tmp_path) -> Path:
     return path
 
 
+def _flip_inside_an_observation(data: bytearray) -> bytearray:
+    """`data` with bytes flipped inside the first observation image whose damage Parquet itself does not see."""
+    import io
+
+    import cv2
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    start = 0
+    while (at := data.find(b"IDAT", start)) >= 0:
+        flipped = bytearray(data)
+        for i in range(at + 8, at + 408, 7):
+            flipped[i] ^= 0xFF
+        start = at + 4
+        try:
+            row = pq.read_table(io.BytesIO(bytes(flipped))).slice(0, 1).to_pylist()[0]
+        except Exception:  # the flip hit Parquet's own structure: try the next image
+            continue
+        cells = [cell for obs in row["observations"] for key, cell in obs.items() if key.startswith("rgb_")]
+        if any(cv2.imdecode(np.frombuffer(c["bytes"], np.uint8), cv2.IMREAD_UNCHANGED) is None for c in cells):
+            return flipped
+    raise AssertionError("no observation image to damage in the shard")
+
+
 def damaged_copy(ds: Path, dest: Path, how: str) -> Path:
     """A copy of `ds` whose first shard is truncated or has bytes flipped in the middle (same size)."""
     dest.mkdir()
@@ -86,9 +110,8 @@ def damaged_copy(ds: Path, dest: Path, how: str) -> Path:
     data = bytearray(shard.read_bytes())
     if how == "truncated":
         data = data[: len(data) // 2]
-    else:
-        for i in range(len(data) // 3, len(data) // 3 + 4000, 97):
-            data[i] ^= 0xFF
+    else:  # inside an observation's compressed pixels: the Parquet page still reads, the PNG does not decode
+        data = _flip_inside_an_observation(data)
     shard.write_bytes(bytes(data))
     return dest
 
@@ -145,7 +168,6 @@ def read_only(monkeypatch, root: Path, code: int = errno.EROFS) -> None:
 
 # The fix is issue11-data's (generate and the manifest write nothing that would not change); drop the marker
 # once that branch is merged.
-@pytest.mark.xfail(reason="needs issue11-data: a finished output is resumed without writing", strict=False)
 def test_resuming_a_finished_dataset_on_read_only_storage_writes_nothing(ds, monkeypatch):
     before = listing(ds)
     read_only(monkeypatch, ds)
@@ -539,7 +561,6 @@ def test_one_action_is_singular(tmp_path):
     assert result.exit_code == 0 and "holds 1 episode (1 action)" in result.stdout, result.stdout
 
 
-@pytest.mark.xfail(reason="needs issue11-data: internvl_meta.json paths relative to the file", strict=False)
 def test_internvl_meta_paths_are_relative_to_the_file(conv, tmp_path):
     out = tmp_path / "ivl"
     assert invoke("export", conv, "--format", "internvl", "--out", out).exit_code == 0

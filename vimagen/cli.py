@@ -429,7 +429,7 @@ def show(
     out: Path = typer.Option(Path("episode.png"), help="Where to write the contact sheet (.png or .jpg)."),
 ) -> None:
     """Draw one episode as a contact sheet: prompt, prompt assets, every observation, actions drawn on them."""
-    from vimagen.dataset import load_episode
+    from vimagen.dataset import DamagedShard, load_episode
     from vimagen.quiet import silenced
     from vimagen.show import IMAGE_SUFFIXES, DamagedEpisode, contact_sheet, write_image
 
@@ -450,6 +450,8 @@ def show(
     except DamagedEpisode as err:
         fail(f"episode {episode} of {dataset} is damaged ({err}); run `vimagen validate` on the dataset and "
              f"regenerate the shard it names", code=1)
+    except DamagedShard as err:
+        fail(str(err), code=1)
     except (FileNotFoundError, IndexError, ValueError, UsageError) as err:
         fail(str(err))
     write_image(out, sheet)

@@ -34,6 +34,10 @@ def iter_episodes(dataset: str | Path, columns: list[str] | None = None, batch_s
             yield from batch.to_pylist()
 
 
+class DamagedShard(ValueError):
+    """A shard that Parquet cannot read (truncated, bit-flipped)."""
+
+
 def load_episode(dataset: str | Path, index: int) -> dict:
     """Episode `index` of the dataset, counting in shard order."""
     if index < 0:
@@ -45,8 +49,9 @@ def load_episode(dataset: str | Path, index: int) -> dict:
             rows = f.metadata.num_rows
             if index < seen + rows:
                 return f.read().slice(index - seen, 1).to_pylist()[0]
-        except pa.ArrowException as err:
-            raise ValueError(f"{shard} is not a readable Parquet shard ({err}); regenerate it") from None
+        except (pa.ArrowException, OSError) as err:  # a damaged data page reads as OSError
+            raise DamagedShard(f"{shard} is damaged, not a readable Parquet shard ({err}); run `vimagen validate` "
+                               f"on the dataset and regenerate the shard") from None
         seen += rows
     raise IndexError(f"episode {index} is out of range: the dataset holds {seen} episodes")
 
