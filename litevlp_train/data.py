@@ -1,0 +1,249 @@
+"""Conversation Parquet sets -> InternVL training samples: chat text, image-token expansion, answer-only labels.
+
+One preprocessing path (`ChatEncoder`) serves training and the `litevlp:` policy: the human turn's <imageK> tags
+become the checkpoint's image placeholder, the checkpoint's own chat template renders the conversation, and each
+placeholder expands to <img> + <IMG_CONTEXT> x (tokens per tile x tiles) + </img>. Images are resized to one
+448x448 tile by default (256 tokens); `max_tiles` > 1 uses InternVL's dynamic tiling (tiles + thumbnail).
+
+The sets are read through HF `datasets` (memory-mapped Arrow; images stay PNG bytes until a sample is asked for),
+so a large set is never decoded at once. The collator owns padding, label masking and MOC's token dropping.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+
+from . import moc
+
+IMAGE_TAG = re.compile(r"<image(\d+)>")
+IGNORE_INDEX = -100
+
+
+class DataError(ValueError):
+    """A conversation set or sample that cannot be used for training (the message names the fix)."""
+
+
+@dataclass
+class Encoded:
+    """One sample, tokenised: ids with a mask of the answer tokens, and its images' tiles in prompt order."""
+
+    input_ids: list[int]
+    answer_mask: list[bool]
+    images: list[torch.Tensor]  # per image: (tiles, 3, S, S), normalised pixels
+    roles: list[str]
+
+    @property
+    def pixel_values(self) -> torch.Tensor:
+        return torch.cat(self.images) if self.images else torch.zeros(0)
+
+
+class ChatEncoder:
+    """The chat text and image expansion of one checkpoint (its tokenizer, chat template and image processor)."""
+
+    def __init__(self, tokenizer, image_processor, image_seq_length: int, max_tiles: int = 1):
+        if max_tiles < 1:
+            raise DataError(f"--max-tiles must be >= 1 (got {max_tiles})")
+        self.tokenizer = tokenizer
+        self.image_processor = image_processor
+        self.image_seq_length = image_seq_length
+        self.max_tiles = max_tiles
+        self.placeholder = tokenizer.context_image_token
+        self.context_id = tokenizer.context_image_token_id
+        self.start_id = tokenizer.start_image_token_id
+        self.end_id = tokenizer.end_image_token_id
+
+    @classmethod
+    def from_pretrained(cls, path: str | Path, max_tiles: int = 1) -> ChatEncoder:
+        from transformers import AutoImageProcessor, AutoTokenizer
+
+        tokenizer = AutoTokenizer.from_pretrained(path)
+        image_processor = AutoImageProcessor.from_pretrained(path)
+        return cls(tokenizer, image_processor, read_image_seq_length(path), max_tiles)
+
+    def tiles(self, images: Sequence[Image.Image]) -> list[torch.Tensor]:
+        """Each image as its tiles (tiles, 3, S, S)."""
+        if not images:
+            return []
+        tiled = self.max_tiles > 1
+        out = self.image_processor(
+            images=list(images), crop_to_patches=tiled, max_patches=self.max_tiles, return_tensors="pt"
+        )
+        counts = [int(n) for n in out["num_patches"]]
+        return list(torch.split(out["pixel_values"], counts))
+
+    def _ordered(self, human: str, images: Sequence, roles: Sequence[str]) -> tuple[str, list, list[str]]:
+        """The text with each <imageK> replaced by the placeholder, and the images/roles in the order it refers to
+        them. Raises DataError when tags and images do not match one to one."""
+        refs = [int(k) for k in IMAGE_TAG.findall(human)]
+        if sorted(refs) != list(range(len(images))):
+            raise DataError(
+                f"the human turn refers to images {refs} but the sample has {len(images)}; "
+                "each <imageK> tag must name one image exactly once (convert the set again)"
+            )
+        if self.placeholder in human:
+            raise DataError(f"the human turn already holds the image placeholder {self.placeholder!r}")
+        return IMAGE_TAG.sub(self.placeholder, human), [images[k] for k in refs], [roles[k] for k in refs]
+
+    def _ids(self, text: str, tiles: list[torch.Tensor], start: int) -> tuple[list[int], int]:
+        """Token ids of a rendered piece, each placeholder expanded; returns ids and the next image index."""
+        ids: list[int] = []
+        pieces = text.split(self.placeholder)
+        for n, piece in enumerate(pieces):
+            if piece:
+                ids += self.tokenizer(piece, add_special_tokens=False)["input_ids"]
+            if n < len(pieces) - 1:
+                count = self.image_seq_length * tiles[start].shape[0]
+                ids += [self.start_id] + [self.context_id] * count + [self.end_id]
+                start += 1
+        return ids, start
+
+    def encode(
+        self, human: str, answer: str | None, images: Sequence[Image.Image], roles: Sequence[str]
+    ) -> Encoded:
+        """The chat of one human turn and (for training) its answer. With `answer=None`, the prompt up to the
+        assistant's turn, as the policy feeds it to generation."""
+        text, ordered, roles = self._ordered(human, images, roles)
+        tiles = self.tiles(ordered)
+        messages = [{"role": "user", "content": text}]
+        prompt = self.tokenizer.apply_chat_template(messages, tokenize=False, add_generation_prompt=True)
+        ids, _ = self._ids(prompt, tiles, 0)
+        mask = [False] * len(ids)
+        if answer is not None:
+            if self.placeholder in answer:
+                raise DataError(f"an answer holds the image placeholder {self.placeholder!r}")
+            full = self.tokenizer.apply_chat_template(
+                messages + [{"role": "assistant", "content": answer}], tokenize=False
+            )
+            if not full.startswith(prompt):
+                raise DataError("the checkpoint's chat template does not extend the prompt with the answer")
+            # The answer and its end-of-turn token are learned; whitespace after the turn is not.
+            reply = full[len(prompt):].rstrip()
+            reply_ids = self.tokenizer(reply, add_special_tokens=False)["input_ids"]
+            ids += reply_ids
+            mask += [True] * len(reply_ids)
+        return Encoded(ids, mask, tiles, list(roles))
+
+
+def read_image_seq_length(path: str | Path) -> int:
+    """Image tokens per tile of a checkpoint: from its config (InternVLConfig.image_seq_length)."""
+    config = Path(path) / "config.json"
+    try:
+        return int(json.loads(config.read_text())["image_seq_length"])
+    except FileNotFoundError:
+        raise DataError(f"{config} not found; give a native InternVL checkpoint directory") from None
+
+
+def decode_images(cells: Sequence) -> list[Image.Image]:
+    """Image cells of a row (PIL images from `datasets`, or {"bytes", "path"} dicts) as RGB PIL images."""
+    out = []
+    for cell in cells:
+        if isinstance(cell, dict):
+            from vimagen.recorder import decode_png
+
+            cell = Image.fromarray(np.asarray(decode_png(cell["bytes"])))
+        out.append(cell.convert("RGB"))
+    return out
+
+
+def row_turns(row: dict) -> tuple[str, str]:
+    """The (human, answer) of a conversation row. Raises DataError for other shapes."""
+    turns = row["conversations"]
+    if len(turns) != 2 or turns[0]["from"] != "human" or turns[1]["from"] != "gpt":
+        raise DataError(f"sample {row.get('id')}: expected one human and one gpt turn, got {len(turns)} turns")
+    return turns[0]["value"], turns[1]["value"]
+
+
+def conversation_shards(directory: str | Path) -> list[Path]:
+    """The Parquet shards of one converted set (checked against its meta.json)."""
+    path = Path(directory)
+    meta_path = path / "meta.json"
+    try:
+        meta = json.loads(meta_path.read_text())
+    except FileNotFoundError:
+        raise DataError(f"{meta_path} not found; give a directory made by `vimagen convert`") from None
+    if meta.get("kind") != "conversations":
+        raise DataError(f"{path} is not a conversation set (kind {meta.get('kind')!r}); run `vimagen convert`")
+    if not meta.get("complete"):
+        raise DataError(f"{path} is an unfinished conversion; run the same `vimagen convert` command again")
+    shards = [path / name for name in meta.get("shards", [])] or sorted(path.glob("*.parquet"))
+    if not shards:
+        raise DataError(f"{path} holds no shards; convert a dataset with episodes")
+    return shards
+
+
+def load_sets(directories: Sequence[str | Path], cache_dir: str | None = None):
+    """Several converted sets as one memory-mapped `datasets.Dataset` (mixing by concatenation, like LLaRA's
+    D-inBC + aux runs); images are decoded only when a row is read."""
+    import datasets
+
+    files = [str(s) for d in directories for s in conversation_shards(d)]
+    ds = datasets.load_dataset("parquet", data_files=files, split="train", cache_dir=cache_dir)
+    return ds.cast_column("images", datasets.List(datasets.Image(decode=False)))
+
+
+class ConversationDataset(torch.utils.data.Dataset):
+    """Map-style view of converted sets for the Trainer: each item is encoded when it is asked for."""
+
+    def __init__(self, rows, encoder: ChatEncoder):
+        self.rows = rows
+        self.encoder = encoder
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __getitem__(self, index: int) -> Encoded:
+        row = self.rows[int(index)]
+        human, answer = row_turns(row)
+        return self.encoder.encode(human, answer, decode_images(row["images"]), row["image_roles"])
+
+
+@dataclass
+class Collator:
+    """Pads a batch (right), masks labels to the answers, and applies MOC: static image tokens leave the sequence
+    (positions stay consecutive), `moc_keep`/`moc_lengths` tell the model which projected features to use."""
+
+    pad_id: int
+    context_id: int
+    block: int
+    moc: moc.MOCConfig
+    image_seq_length: int
+    padding_side: str = "right"
+
+    def __call__(self, features: list[Encoded]) -> dict[str, torch.Tensor]:
+        rows, labels, keeps, lengths, pixels = [], [], [], [], []
+        for f in features:
+            p = moc.plan(f.images, f.roles, self.block, self.moc)
+            ids = torch.tensor(f.input_ids, dtype=torch.long)
+            answer = torch.tensor(f.answer_mask, dtype=torch.bool)
+            is_image = ids == self.context_id
+            if int(is_image.sum()) != p.keep.numel():
+                raise DataError(f"{int(is_image.sum())} image tokens in the text but {p.keep.numel()} in the images")
+            stay = torch.ones_like(is_image)
+            stay[is_image] = p.keep
+            rows.append(ids[stay])
+            labels.append(torch.where(answer[stay], ids[stay], IGNORE_INDEX))
+            keeps.append(p.keep)
+            lengths.append(p.lengths)
+            if f.images:
+                pixels.append(f.pixel_values)
+        width = max(len(r) for r in rows)
+        batch_ids = torch.full((len(rows), width), self.pad_id, dtype=torch.long)
+        batch_labels = torch.full((len(rows), width), IGNORE_INDEX, dtype=torch.long)
+        attention = torch.zeros((len(rows), width), dtype=torch.long)
+        for i, (r, lab) in enumerate(zip(rows, labels)):
+            span = slice(0, len(r)) if self.padding_side == "right" else slice(width - len(r), width)
+            batch_ids[i, span], batch_labels[i, span], attention[i, span] = r, lab, 1
+        out = {"input_ids": batch_ids, "attention_mask": attention, "labels": batch_labels}
+        if pixels:
+            out["pixel_values"] = torch.cat(pixels)
+            out["moc_keep"] = torch.cat(keeps)
+            out["moc_lengths"] = torch.cat(lengths)
+        return out

@@ -1,0 +1,112 @@
+"""LiteVLP: transformers' native InternVL with MOC's token dropping and run-length embedding.
+
+The wrapper only swaps the image-context embeddings: the ViT and projector run on every tile, MOC keeps the
+features of the non-static blocks (plus their length embedding), and the LLM gets `inputs_embeds`. Checkpoints are
+the native HF layout (`InternVLForConditionalGeneration` loads them too, ignoring `moc_length_embedding`).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from transformers import InternVLForConditionalGeneration
+
+from . import moc
+
+
+class ModelError(ValueError):
+    """A checkpoint that cannot be loaded (the message names the fix)."""
+
+
+class LiteVLPForConditionalGeneration(InternVLForConditionalGeneration):
+    _keys_to_ignore_on_load_missing = [r"moc_length_embedding\..*"]
+
+    def __init__(self, config):
+        super().__init__(config)
+        max_run = getattr(config, "moc_max_run", moc.DEFAULT_MAX_RUN)
+        config.moc_max_run = max_run
+        self.moc_length_embedding = moc.LengthEmbedding(max_run, config.text_config.hidden_size)
+        self.moc_stats = {"image_tokens": 0, "kept_tokens": 0, "tokens": 0}
+        self.post_init()
+
+    def _init_weights(self, module):
+        super()._init_weights(module)
+        if isinstance(module, moc.LengthEmbedding):
+            torch.nn.init.zeros_(module.embedding.weight)
+
+    @property
+    def moc_block(self) -> int:
+        """Pixels per side of the square one LLM image token covers (patch / downsample ratio)."""
+        patch = self.config.vision_config.patch_size
+        patch = patch[0] if isinstance(patch, (list, tuple)) else patch
+        return int(round(patch / self.config.downsample_ratio))
+
+    def embed(
+        self,
+        input_ids: torch.Tensor,
+        pixel_values: torch.Tensor | None = None,
+        moc_keep: torch.Tensor | None = None,
+        moc_lengths: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Token embeddings with the (kept) projected image features at the image-context positions."""
+        embeds = self.get_input_embeddings()(input_ids)
+        if pixel_values is None:
+            return embeds
+        features = self.model.get_image_features(pixel_values=pixel_values, return_dict=True).pooler_output
+        features = features.reshape(-1, features.shape[-1])
+        if moc_keep is not None:
+            features = moc.compress(features, moc_keep, moc_lengths, self.moc_length_embedding)
+        mask = input_ids == self.config.image_token_id
+        if int(mask.sum()) != features.shape[0]:
+            raise ValueError(f"{int(mask.sum())} image-context tokens but {features.shape[0]} image features")
+        return embeds.masked_scatter(mask.unsqueeze(-1), features.to(embeds.dtype))
+
+    def forward(
+        self,
+        input_ids=None,
+        pixel_values=None,
+        attention_mask=None,
+        inputs_embeds=None,
+        labels=None,
+        moc_keep=None,
+        moc_lengths=None,
+        **kwargs,
+    ):
+        if inputs_embeds is None:
+            inputs_embeds = self.embed(input_ids, pixel_values, moc_keep, moc_lengths)
+            if pixel_values is not None and self.training:
+                image = int((input_ids == self.config.image_token_id).sum())
+                self.moc_stats["kept_tokens"] += image
+                self.moc_stats["image_tokens"] += image if moc_keep is None else int(moc_keep.numel())
+                self.moc_stats["tokens"] += int(attention_mask.sum()) if attention_mask is not None else input_ids.numel()
+        return super().forward(
+            inputs_embeds=inputs_embeds, attention_mask=attention_mask, labels=labels, **kwargs
+        )
+
+
+def check_native(path: str | Path) -> None:
+    """Raise ModelError unless `path` is a native (-hf layout) InternVL checkpoint directory."""
+    config = Path(path) / "config.json"
+    try:
+        model_type = json.loads(config.read_text()).get("model_type")
+    except FileNotFoundError:
+        raise ModelError(f"{config} not found; give a local checkpoint directory (nothing is downloaded)") from None
+    if model_type == "internvl_chat":
+        raise ModelError(
+            f"{path} is an original InternVL2 checkpoint (remote-code layout); convert it first: "
+            f"litevlp-train convert-internvl2 {path} OUT"
+        )
+    if model_type != "internvl":
+        raise ModelError(f"{path} holds a {model_type!r} model; give a native InternVL checkpoint")
+
+
+def load_model(path: str | Path, dtype: torch.dtype | None = None) -> LiteVLPForConditionalGeneration:
+    check_native(path)
+    return LiteVLPForConditionalGeneration.from_pretrained(path, dtype=dtype or torch.float32)
+
+
+def freeze_vision(model: LiteVLPForConditionalGeneration) -> None:
+    """LiteVLP's recipe: the ViT frozen; projector, LLM and the MOC length embedding trained."""
+    model.model.vision_tower.requires_grad_(False)
