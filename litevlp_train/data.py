@@ -81,13 +81,8 @@ class ChatEncoder:
 
     def _ordered(self, human: str, images: Sequence, roles: Sequence[str]) -> tuple[str, list, list[str]]:
         """The text with each <imageK> replaced by the placeholder, and the images/roles in the order it refers to
-        them. Raises DataError when tags and images do not match one to one."""
-        refs = [int(k) for k in IMAGE_TAG.findall(human)]
-        if sorted(refs) != list(range(len(images))):
-            raise DataError(
-                f"the human turn refers to images {refs} but the sample has {len(images)}; "
-                "each <imageK> tag must name one image exactly once (convert the set again)"
-            )
+        them."""
+        refs = prompt_order(human, len(images))
         if self.placeholder in human:
             raise DataError(f"the human turn already holds the image placeholder {self.placeholder!r}")
         return IMAGE_TAG.sub(self.placeholder, human), [images[k] for k in refs], [roles[k] for k in refs]
@@ -130,6 +125,18 @@ class ChatEncoder:
             ids += reply_ids
             mask += [True] * len(reply_ids)
         return Encoded(ids, mask, tiles, list(roles))
+
+
+def prompt_order(human: str, n_images: int) -> list[int]:
+    """The image indices in the order the human turn's <imageK> tags show them (MOC compares in this order).
+    Raises DataError when tags and images do not match one to one."""
+    refs = [int(k) for k in IMAGE_TAG.findall(human)]
+    if sorted(refs) != list(range(n_images)):
+        raise DataError(
+            f"the human turn refers to images {refs} but the sample has {n_images}; "
+            "each <imageK> tag must name one image exactly once (convert the set again)"
+        )
+    return refs
 
 
 def read_image_seq_length(path: str | Path) -> int:

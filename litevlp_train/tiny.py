@@ -58,18 +58,21 @@ def set_corpus(directory: str | Path) -> Iterator[str]:
                     yield turn["value"]
 
 
-def build_tokenizer(corpus: Iterable[str], vocab_size: int = 1024):
+def build_tokenizer(corpus: Iterable[str], vocab_size: int = 1024, phrases: bool = False):
+    """Byte-level BPE. `phrases`: merges may cross spaces and punctuation (up to 16 characters), which on a set's
+    own texts keeps the tiny model's sequences short; any text still encodes, byte by byte at worst."""
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
     from transformers import PreTrainedTokenizerFast
 
     tok = Tokenizer(models.BPE())
-    tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=not phrases)
     tok.decoder = decoders.ByteLevel()
     trainer = trainers.BpeTrainer(
         vocab_size=vocab_size,
         special_tokens=SPECIAL_TOKENS,
         initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
         show_progress=False,
+        max_token_length=16 if phrases else None,
     )
     tok.train_from_iterator(corpus, trainer)
     tokenizer = PreTrainedTokenizerFast(
@@ -154,7 +157,7 @@ def make_tiny(out: str | Path, data: str | Path | None = None, seed: int = 0, im
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"{out} exists and is not empty; choose another OUT or remove it")
     corpus = list(template_corpus()) + (list(set_corpus(data)) if data is not None else [])
-    tokenizer = build_tokenizer(corpus)
+    tokenizer = build_tokenizer(corpus, phrases=data is not None)
     config = tiny_config(tokenizer, image_size)
     torch.manual_seed(seed)  # the model's init draws from torch's generator; seeding makes the checkpoint repeatable
     model = LiteVLPForConditionalGeneration(config)

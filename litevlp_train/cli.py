@@ -1,0 +1,111 @@
+"""`litevlp-train`: train, make-tiny, moc-stats, convert-internvl2."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="LiteVLP fine-tuning on vimagen's converted sets.")
+console = Console(stderr=True)
+
+
+def _fail(message: str) -> None:
+    console.print(f"[red]error:[/red] {message}")
+    raise typer.Exit(1)
+
+
+def _errors():
+    from .data import DataError
+    from .model import ModelError
+
+    return (DataError, ModelError, FileExistsError, FileNotFoundError, ValueError)
+
+
+@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
+def train(
+    ctx: typer.Context,
+    data: list[Path] = typer.Option(..., "--data", help="A converted set (`vimagen convert`); repeat to mix sets."),
+    model: Path = typer.Option(..., "--model", help="Local native InternVL checkpoint directory."),
+    out: Path = typer.Option(..., "--out", help="Output directory: checkpoints and the final model. "
+                             "The same command again resumes from its last checkpoint."),
+    moc: bool = typer.Option(True, "--moc/--no-moc", help="Multi-observation compression."),
+    moc_scope: str = typer.Option("all", help="all (goal images take part) or observations."),
+    moc_eps: float = typer.Option(1e-5, help="Static-block threshold on the normalised pixels."),
+    max_tiles: int = typer.Option(1, help="1: each image is one 448 tile; >1: InternVL's dynamic tiling."),
+):
+    """Fine-tune (LiteVLP's recipe by default). Any transformers TrainingArguments may follow, e.g.
+    --num_train_epochs 1 --per_device_train_batch_size 4 --bf16 --gradient_checkpointing."""
+    from .train import parse
+    from .train import train as run
+
+    argv = ["--model", str(model), "--data", *map(str, data), "--output_dir", str(out), "--moc", str(moc),
+            "--moc_scope", moc_scope, "--moc_eps", str(moc_eps), "--max_tiles", str(max_tiles), *ctx.args]
+    try:
+        args = parse(argv)
+        final = run(*args)
+    except _errors() as err:
+        _fail(str(err))
+    console.print(f"final model in {final}")
+
+
+@app.command("make-tiny")
+def make_tiny(
+    out: Path = typer.Argument(..., help="New directory for the checkpoint."),
+    data: Path = typer.Option(None, help="A converted set whose texts train the tokenizer (shorter sequences)."),
+    seed: int = typer.Option(0, help="Seed of the random weights."),
+    image_size: int = typer.Option(56, help="Tile size in pixels (a multiple of 28)."),
+):
+    """Write a tiny random InternVL checkpoint (tests, smoke runs)."""
+    from .tiny import make_tiny as make
+
+    if image_size % 28:
+        _fail(f"--image-size must be a multiple of 28 (got {image_size})")
+    try:
+        console.print(f"tiny checkpoint in {make(out, data, seed, image_size)}")
+    except _errors() as err:
+        _fail(str(err))
+
+
+@app.command("moc-stats")
+def moc_stats(
+    data: list[Path] = typer.Option(..., "--data", help="A converted set; repeat for several."),
+    eps: float = typer.Option(1e-5, help="Static-block threshold on the normalised pixels."),
+    scope: str = typer.Option("all", help="all (goal images take part) or observations."),
+    image_size: int = typer.Option(448, help="Tile size (InternVL: 448)."),
+    max_tiles: int = typer.Option(1, help="Tiles per image (1: one 448 tile)."),
+    limit: int = typer.Option(None, help="Only the first N samples."),
+):
+    """Print the image tokens MOC keeps and drops, per task and overall."""
+    from . import moc
+    from .stats import moc_stats as count
+    from .stats import stats_table
+
+    try:
+        stats = count(data, moc.MOCConfig(True, eps, scope), image_size, 28, max_tiles, limit=limit)
+    except _errors() as err:
+        _fail(str(err))
+    Console().print(stats_table(stats))
+
+
+@app.command("convert-internvl2")
+def convert_internvl2(
+    source: Path = typer.Argument(..., help="An original InternVL2 checkpoint (remote-code layout)."),
+    out: Path = typer.Argument(..., help="New directory for the native (-hf layout) checkpoint."),
+):
+    """Map an original InternVL2 checkpoint (vision_model, mlp1, language_model) to the native layout."""
+    from .convert_internvl2 import convert
+
+    try:
+        console.print(f"native checkpoint in {convert(source, out)}")
+    except _errors() as err:
+        _fail(str(err))
+
+
+def main():
+    app()
+
+
+if __name__ == "__main__":
+    main()

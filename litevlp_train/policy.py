@@ -1,0 +1,73 @@
+"""`litevlp:CHECKPOINT`, the policy `vimagen eval` and `vimagen sweep` load: one model per worker process, greedy
+decoding with the KV cache, MOC on. The prompt goes through the same `ChatEncoder` and `Collator` as training."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from PIL import Image
+
+from . import moc
+from .data import ChatEncoder
+from .model import load_model
+from .train import make_collator
+
+
+class LiteVLPPolicy:
+    """Request -> answer text.
+
+    Args:
+        checkpoint: a native checkpoint directory (as `litevlp-train train` writes).
+        max_new_tokens: the longest answer generated.
+        moc_config: MOC at inference (on by default, as trained).
+        device: "cpu", "cuda", ... (default: cuda when available).
+    """
+
+    def __init__(
+        self,
+        checkpoint: str | Path,
+        max_new_tokens: int = 384,
+        moc_config: moc.MOCConfig | None = None,
+        device: str | None = None,
+        max_tiles: int = 1,
+    ):
+        self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+        dtype = torch.bfloat16 if self.device.type == "cuda" else torch.float32
+        self.model = load_model(checkpoint, dtype=dtype).to(self.device).eval()
+        self.encoder = ChatEncoder.from_pretrained(checkpoint, max_tiles)
+        self.collator = make_collator(self.model, self.encoder, moc_config or moc.MOCConfig(), side="left")
+        self.max_new_tokens = max_new_tokens
+
+    def answer(self, human: str, images, roles) -> str:
+        pictures = [image if isinstance(image, Image.Image) else Image.fromarray(image) for image in images]
+        batch = self.collator([self.encoder.encode(human, None, pictures, roles)])
+        batch = {k: v.to(self.device) for k, v in batch.items() if k != "labels"}
+        with torch.inference_mode():
+            embeds = self.model.embed(
+                batch["input_ids"], batch.get("pixel_values"), batch.get("moc_keep"), batch.get("moc_lengths")
+            )
+            tokens = self.model.generate(
+                inputs_embeds=embeds,
+                attention_mask=batch["attention_mask"],
+                max_new_tokens=self.max_new_tokens,
+                do_sample=False,
+                eos_token_id=self.encoder.tokenizer.eos_token_id,
+                pad_token_id=self.encoder.tokenizer.pad_token_id,
+            )
+        return self.encoder.tokenizer.decode(tokens[0], skip_special_tokens=True).strip()
+
+    def __call__(self, request) -> str:
+        return self.answer(request.human, request.images, request.image_roles)
+
+    def close(self) -> None:
+        self.model = None
+
+
+def make_policy(arg: str | None, **options) -> LiteVLPPolicy:
+    """The registry's factory: `arg` is the checkpoint path; `device` and `max_new_tokens` are read from the
+    options, the rest (seed, timeout, ...) do not apply to a local greedy model."""
+    if not arg:
+        raise ValueError("litevlp needs a checkpoint: --policy litevlp:PATH (a directory from `litevlp-train train`)")
+    kwargs = {k: options[k] for k in ("device", "max_new_tokens") if options.get(k) is not None}
+    return LiteVLPPolicy(arg, **kwargs)

@@ -1,0 +1,83 @@
+"""Image tokens that MOC keeps and drops on a converted set, per task (what `litevlp-train moc-stats` prints).
+
+Reads the shards' rows in batches (images decoded one sample at a time) and applies the same preprocessing and
+MOC plan as training, without a model: InternVL's 448-pixel tiles and 28-pixel blocks by default.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pyarrow.parquet as pq
+
+from . import moc
+from .data import conversation_shards, decode_images, prompt_order, row_turns
+
+
+@dataclass
+class TokenCounts:
+    samples: int = 0
+    image_tokens: int = 0
+    kept: int = 0
+
+    @property
+    def reduction(self) -> float:
+        return 1 - self.kept / self.image_tokens if self.image_tokens else 0.0
+
+
+@dataclass
+class MOCStats:
+    tasks: dict[str, TokenCounts] = field(default_factory=lambda: defaultdict(TokenCounts))
+    total: TokenCounts = field(default_factory=TokenCounts)
+
+
+def moc_stats(
+    directories: Sequence[str | Path],
+    config: moc.MOCConfig,
+    image_size: int = 448,
+    block: int = 28,
+    max_tiles: int = 1,
+    image_processor=None,
+    limit: int | None = None,
+) -> MOCStats:
+    from .tiny import image_processor as default_processor
+
+    processor = image_processor or default_processor(image_size)
+    stats = MOCStats()
+    for directory in directories:
+        for shard in conversation_shards(directory):
+            columns = ["task", "images", "image_roles", "conversations"]
+            for batch in pq.ParquetFile(shard).iter_batches(columns=columns, batch_size=16):
+                for row in batch.to_pylist():
+                    if limit is not None and stats.total.samples >= limit:
+                        return stats
+                    human, _ = row_turns(row)
+                    order = prompt_order(human, len(row["images"]))
+                    images = decode_images([row["images"][k] for k in order])
+                    roles = [row["image_roles"][k] for k in order]
+                    out = processor(
+                        images=images, crop_to_patches=max_tiles > 1, max_patches=max_tiles, return_tensors="pt"
+                    )
+                    tiles = list(out["pixel_values"].split([int(n) for n in out["num_patches"]]))
+                    p = moc.plan(tiles, roles, block, config)
+                    for counts in (stats.tasks[row["task"]], stats.total):
+                        counts.samples += 1
+                        counts.image_tokens += p.keep.numel()
+                        counts.kept += int(p.keep.sum())
+    return stats
+
+
+def stats_table(stats: MOCStats, title: str = "MOC image tokens"):
+    from rich.table import Table
+
+    table = Table(title=title)
+    for name in ("task", "samples", "image tokens", "kept", "dropped", "reduction"):
+        table.add_column(name, justify="left" if name == "task" else "right")
+    rows = sorted(stats.tasks.items()) + [("all", stats.total)]
+    for task, c in rows:
+        table.add_row(task, str(c.samples), str(c.image_tokens), str(c.kept), str(c.image_tokens - c.kept),
+                      f"{c.reduction:.1%}")
+    return table

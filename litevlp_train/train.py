@@ -1,0 +1,211 @@
+"""Fine-tuning with the transformers `Trainer`: one GPU, several (torchrun / accelerate, FSDP or DeepSpeed) and CPU
+run this same code. Arguments are typed dataclasses parsed by `HfArgumentParser`; LiteVLP's recipe is the default
+(AdamW 0.9/0.999, lr 2e-5, weight decay 0.01, 3 % warm-up, cosine, 4 epochs). A run that is killed resumes from its
+last complete checkpoint when started again with the same OUT; checkpoints are native HF directories that
+`litevlp:CHECKPOINT` and `InternVLForConditionalGeneration.from_pretrained` load.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from transformers import Trainer, TrainerCallback, TrainingArguments
+from transformers.trainer_callback import PrinterCallback, ProgressCallback
+
+from .moc import DEFAULT_EPS, MOCConfig
+from .data import ChatEncoder, Collator, ConversationDataset, load_sets
+from .model import LiteVLPForConditionalGeneration, freeze_vision, load_model
+
+
+@dataclass
+class ModelArguments:
+    model: str = field(metadata={"help": "Local native InternVL checkpoint directory (nothing is downloaded)."})
+    moc: bool = field(default=True, metadata={"help": "Multi-observation compression (--no_moc for the ablation)."})
+    moc_eps: float = field(default=DEFAULT_EPS, metadata={"help": "Static-block threshold (L2, normalised)."})
+    moc_scope: str = field(default="all", metadata={"help": "all (goal images take part) or observations."})
+    freeze_vision: bool = field(default=True, metadata={"help": "Keep the ViT frozen (LiteVLP's recipe)."})
+
+    @property
+    def moc_config(self) -> MOCConfig:
+        return MOCConfig(self.moc, self.moc_eps, self.moc_scope)
+
+
+@dataclass
+class DataArguments:
+    data: list[str] = field(metadata={"help": "Converted sets (`vimagen convert` outputs) to mix; several allowed."})
+    max_tiles: int = field(default=1, metadata={"help": "1: each image is one 448 tile; >1: dynamic tiling."})
+    max_samples: int | None = field(default=None, metadata={"help": "Train on the first N samples only."})
+    cache_dir: str | None = field(default=None, metadata={"help": "Where `datasets` keeps its Arrow cache."})
+
+
+@dataclass
+class LiteVLPTrainingArguments(TrainingArguments):
+    """TrainingArguments with LiteVLP's recipe as defaults."""
+
+    learning_rate: float = 2e-5
+    weight_decay: float = 0.01
+    adam_beta1: float = 0.9
+    adam_beta2: float = 0.999
+    warmup_steps: float = 0.03  # below 1: a ratio of the training steps
+    lr_scheduler_type: str = "cosine"
+    num_train_epochs: float = 4.0
+    logging_steps: float = 10
+    save_steps: float = 500
+    save_total_limit: int | None = 2
+    remove_unused_columns: bool = False  # the collator's fields (pixel_values, moc_*) reach the model
+    disable_tqdm: bool = True  # the rich progress line replaces tqdm
+
+
+class ProgressLine(TrainerCallback):
+    """A rich progress bar with loss, learning rate, tokens/s and MOC's drop rate, on the main process."""
+
+    def __init__(self):
+        self.progress = None
+        self.task = None
+        self.seen = {"image_tokens": 0, "kept_tokens": 0, "tokens": 0}
+        self.t0 = time.perf_counter()
+
+    def on_train_begin(self, args, state, control, **kwargs):
+        if not state.is_world_process_zero:
+            return
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        self.progress = Progress(
+            TextColumn("[bold]train"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total}"),
+            TextColumn("{task.fields[line]}"),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+        )
+        self.progress.start()
+        self.task = self.progress.add_task("train", total=state.max_steps, completed=state.global_step, line="")
+        self.t0 = time.perf_counter()
+
+    def on_step_end(self, args, state, control, **kwargs):
+        if self.progress is not None:
+            self.progress.update(self.task, completed=state.global_step)
+
+    def on_log(self, args, state, control, logs=None, model=None, **kwargs):
+        if self.progress is None or not logs:
+            return
+        stats = getattr(unwrap(model), "moc_stats", None) or {}
+        elapsed = max(time.perf_counter() - self.t0, 1e-9)
+        delta = {k: stats.get(k, 0) - self.seen[k] for k in self.seen}
+        self.seen = dict(stats) if stats else self.seen
+        self.t0 = time.perf_counter()
+        parts = [f"epoch {state.epoch or 0:.2f}"]
+        if "loss" in logs:
+            parts.append(f"loss {logs['loss']:.4f}")
+        if "learning_rate" in logs:
+            parts.append(f"lr {logs['learning_rate']:.2e}")
+        if delta["tokens"]:
+            parts.append(f"{delta['tokens'] / elapsed:,.0f} tok/s")
+        if delta["image_tokens"]:
+            parts.append(f"MOC drop {1 - delta['kept_tokens'] / delta['image_tokens']:.1%}")
+        if "train_loss" in logs:
+            parts.append(f"train loss {logs['train_loss']:.4f}")
+        line = " · ".join(parts)
+        self.progress.update(self.task, line=line)
+        self.progress.console.log(f"step {state.global_step}: {line}")
+
+    def on_train_end(self, args, state, control, **kwargs):
+        if self.progress is not None:
+            self.progress.stop()
+            self.progress = None
+
+
+class SaveProcessor(TrainerCallback):
+    """Every checkpoint gets the image processor and processor_config.json next to the tokenizer, so that it is a
+    complete native checkpoint by itself."""
+
+    def __init__(self, encoder: ChatEncoder):
+        self.encoder = encoder
+
+    def on_save(self, args, state, control, **kwargs):
+        if state.is_world_process_zero:
+            from .tiny import save_processor
+
+            ckpt = Path(args.output_dir) / f"checkpoint-{state.global_step}"
+            if ckpt.is_dir():
+                save_processor(ckpt, self.encoder.tokenizer, self.encoder.image_processor, self.encoder.image_seq_length)
+
+
+def unwrap(model):
+    return getattr(model, "module", model)
+
+
+def last_checkpoint(out: Path) -> str | None:
+    """The newest checkpoint-N of `out` whose trainer_state.json exists (saved last, so the checkpoint is whole)."""
+    if not out.is_dir():
+        return None
+    done = [
+        p for p in out.glob("checkpoint-*") if p.name.split("-")[-1].isdigit() and (p / "trainer_state.json").exists()
+    ]
+    return str(max(done, key=lambda p: int(p.name.split("-")[-1]))) if done else None
+
+
+def build(model_args: ModelArguments, data_args: DataArguments, training_args: TrainingArguments):
+    """The model, encoder, dataset and collator of a run (shared by `train` and the benchmarks)."""
+    model = load_model(model_args.model)  # float32 master weights; --bf16 trains under autocast
+    if model_args.freeze_vision:
+        freeze_vision(model)
+    encoder = ChatEncoder.from_pretrained(model_args.model, data_args.max_tiles)
+    rows = load_sets(data_args.data, cache_dir=data_args.cache_dir)
+    if data_args.max_samples is not None:
+        rows = rows.select(range(min(data_args.max_samples, len(rows))))
+    collator = make_collator(model, encoder, model_args.moc_config)
+    return model, encoder, ConversationDataset(rows, encoder), collator
+
+
+def make_collator(model: LiteVLPForConditionalGeneration, encoder: ChatEncoder, config: MOCConfig, side="right"):
+    return Collator(
+        encoder.tokenizer.pad_token_id, encoder.context_id, model.moc_block, config, encoder.image_seq_length, side
+    )
+
+
+def train(model_args: ModelArguments, data_args: DataArguments, training_args: TrainingArguments) -> Path:
+    """Train (resuming from OUT's last checkpoint if there is one) and write the final model to OUT."""
+    out = Path(training_args.output_dir)
+    model, encoder, dataset, collator = build(model_args, data_args, training_args)
+    if training_args.gradient_checkpointing:
+        training_args.gradient_checkpointing_kwargs = {"use_reentrant": False}
+    trainer = Trainer(
+        model=model,
+        args=training_args,
+        train_dataset=dataset,
+        data_collator=collator,
+        processing_class=encoder.tokenizer,
+        callbacks=[SaveProcessor(encoder)],
+    )
+    trainer.remove_callback(PrinterCallback)
+    trainer.remove_callback(ProgressCallback)
+    trainer.add_callback(ProgressLine())
+    trainer.train(resume_from_checkpoint=last_checkpoint(out))
+    if trainer.is_world_process_zero():
+        save_final(trainer, encoder, out)
+    return out
+
+
+def save_final(trainer: Trainer, encoder: ChatEncoder, out: Path) -> None:
+    """The final model into OUT itself, written to a temporary directory first, then moved file by file."""
+    from .tiny import save_processor
+
+    tmp = out / ".final.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    trainer.save_model(str(tmp))
+    save_processor(tmp, encoder.tokenizer, encoder.image_processor, encoder.image_seq_length)
+    for path in tmp.iterdir():
+        os.replace(path, out / path.name)
+    tmp.rmdir()
+
+
+def parse(argv: list[str]) -> tuple[ModelArguments, DataArguments, LiteVLPTrainingArguments]:
+    from transformers import HfArgumentParser
+
+    parser = HfArgumentParser((ModelArguments, DataArguments, LiteVLPTrainingArguments))
+    return parser.parse_args_into_dataclasses(args=argv)
