@@ -8,7 +8,7 @@ import typer
 from rich.console import Console
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="LiteVLP fine-tuning on vimagen's converted sets.")
-console = Console(stderr=True)
+console = Console(stderr=True, soft_wrap=True)  # one-line errors stay one line
 
 
 def _fail(message: str) -> None:

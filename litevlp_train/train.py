@@ -135,6 +135,20 @@ class SaveProcessor(TrainerCallback):
                 save_processor(ckpt, self.encoder.tokenizer, self.encoder.image_processor, self.encoder.image_seq_length)
 
 
+class LiteVLPTrainer(Trainer):
+    """The Trainer, resuming through `from_pretrained`: transformers 5 writes checkpoints with its own key renaming
+    (model.language_model.model.*), which the Trainer's plain `load_state_dict` on resume does not undo, so the
+    weights of a resumed run would silently stay those it started with."""
+
+    def _load_from_checkpoint(self, resume_from_checkpoint: str, model=None) -> None:
+        if self.is_fsdp_enabled or self.is_deepspeed_enabled:
+            return super()._load_from_checkpoint(resume_from_checkpoint, model)
+        target = unwrap(model if model is not None else self.model)
+        dtype = next(target.parameters()).dtype
+        loaded = type(target).from_pretrained(resume_from_checkpoint, dtype=dtype)
+        target.load_state_dict(loaded.state_dict(), strict=True)
+
+
 def unwrap(model):
     return getattr(model, "module", model)
 
@@ -151,11 +165,11 @@ def last_checkpoint(out: Path) -> str | None:
 
 def build(model_args: ModelArguments, data_args: DataArguments, training_args: TrainingArguments):
     """The model, encoder, dataset and collator of a run (shared by `train` and the benchmarks)."""
+    rows = load_sets(data_args.data, cache_dir=data_args.cache_dir)  # bad data fails before the model loads
     model = load_model(model_args.model)  # float32 master weights; --bf16 trains under autocast
     if model_args.freeze_vision:
         freeze_vision(model)
     encoder = ChatEncoder.from_pretrained(model_args.model, data_args.max_tiles)
-    rows = load_sets(data_args.data, cache_dir=data_args.cache_dir)
     if data_args.max_samples is not None:
         rows = rows.select(range(min(data_args.max_samples, len(rows))))
     collator = make_collator(model, encoder, model_args.moc_config)
@@ -174,7 +188,7 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
     model, encoder, dataset, collator = build(model_args, data_args, training_args)
     if training_args.gradient_checkpointing:
         training_args.gradient_checkpointing_kwargs = {"use_reentrant": False}
-    trainer = Trainer(
+    trainer = LiteVLPTrainer(
         model=model,
         args=training_args,
         train_dataset=dataset,
