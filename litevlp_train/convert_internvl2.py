@@ -22,18 +22,20 @@ import torch
 
 from .model import ModelError
 
+VIT_LAYER = r"^vision_model\.encoder\.layers\.(\d+)\."
+NATIVE_LAYER = r"model.vision_tower.encoder.layer.\1."
 RENAMES = [
     (r"^vision_model\.embeddings\.class_embedding$", "model.vision_tower.embeddings.cls_token"),
     (r"^vision_model\.embeddings\.position_embedding$", "model.vision_tower.embeddings.position_embeddings"),
     (r"^vision_model\.embeddings\.patch_embedding\.", "model.vision_tower.embeddings.patch_embeddings.projection."),
-    (r"^vision_model\.encoder\.layers\.(\d+)\.attn\.proj\.", r"model.vision_tower.encoder.layer.\1.attention.projection_layer."),
-    (r"^vision_model\.encoder\.layers\.(\d+)\.attn\.q_norm\.", r"model.vision_tower.encoder.layer.\1.attention.q_norm."),
-    (r"^vision_model\.encoder\.layers\.(\d+)\.attn\.k_norm\.", r"model.vision_tower.encoder.layer.\1.attention.k_norm."),
-    (r"^vision_model\.encoder\.layers\.(\d+)\.mlp\.", r"model.vision_tower.encoder.layer.\1.mlp."),
-    (r"^vision_model\.encoder\.layers\.(\d+)\.norm1\.", r"model.vision_tower.encoder.layer.\1.layernorm_before."),
-    (r"^vision_model\.encoder\.layers\.(\d+)\.norm2\.", r"model.vision_tower.encoder.layer.\1.layernorm_after."),
-    (r"^vision_model\.encoder\.layers\.(\d+)\.ls1$", r"model.vision_tower.encoder.layer.\1.lambda_1"),
-    (r"^vision_model\.encoder\.layers\.(\d+)\.ls2$", r"model.vision_tower.encoder.layer.\1.lambda_2"),
+    (VIT_LAYER + r"attn\.proj\.", NATIVE_LAYER + "attention.projection_layer."),
+    (VIT_LAYER + r"attn\.q_norm\.", NATIVE_LAYER + "attention.q_norm."),
+    (VIT_LAYER + r"attn\.k_norm\.", NATIVE_LAYER + "attention.k_norm."),
+    (VIT_LAYER + r"mlp\.", NATIVE_LAYER + "mlp."),
+    (VIT_LAYER + r"norm1\.", NATIVE_LAYER + "layernorm_before."),
+    (VIT_LAYER + r"norm2\.", NATIVE_LAYER + "layernorm_after."),
+    (VIT_LAYER + r"ls1$", NATIVE_LAYER + "lambda_1"),
+    (VIT_LAYER + r"ls2$", NATIVE_LAYER + "lambda_2"),
     (r"^mlp1\.0\.", "model.multi_modal_projector.layer_norm."),
     (r"^mlp1\.1\.", "model.multi_modal_projector.linear_1."),
     (r"^mlp1\.3\.", "model.multi_modal_projector.linear_2."),

@@ -80,7 +80,8 @@ class LiteVLPForConditionalGeneration(InternVLForConditionalGeneration):
                 image = int((input_ids == self.config.image_token_id).sum())
                 self.moc_stats["kept_tokens"] += image
                 self.moc_stats["image_tokens"] += image if moc_keep is None else int(moc_keep.numel())
-                self.moc_stats["tokens"] += int(attention_mask.sum()) if attention_mask is not None else input_ids.numel()
+                real = attention_mask.sum() if attention_mask is not None else input_ids.numel()
+                self.moc_stats["tokens"] += int(real)
         return super().forward(
             inputs_embeds=inputs_embeds, attention_mask=attention_mask, labels=labels, **kwargs
         )

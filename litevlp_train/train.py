@@ -16,8 +16,8 @@ from pathlib import Path
 from transformers import Trainer, TrainerCallback, TrainingArguments
 from transformers.trainer_callback import PrinterCallback, ProgressCallback
 
-from .moc import DEFAULT_EPS, MOCConfig
 from .data import ChatEncoder, Collator, ConversationDataset, load_sets
+from .moc import DEFAULT_EPS, MOCConfig
 from .model import LiteVLPForConditionalGeneration, freeze_vision, load_model
 
 
@@ -132,7 +132,8 @@ class SaveProcessor(TrainerCallback):
 
             ckpt = Path(args.output_dir) / f"checkpoint-{state.global_step}"
             if ckpt.is_dir():
-                save_processor(ckpt, self.encoder.tokenizer, self.encoder.image_processor, self.encoder.image_seq_length)
+                enc = self.encoder
+                save_processor(ckpt, enc.tokenizer, enc.image_processor, enc.image_seq_length)
 
 
 class LiteVLPTrainer(Trainer):

@@ -7,13 +7,13 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("transformers")
 
-from typer.testing import CliRunner  # noqa: E402
+from typer.testing import CliRunner
 
-from converters.convert import ConvertOptions, convert_dataset  # noqa: E402
-from converters.parse import parse_answer  # noqa: E402
-from litevlp_train import moc  # noqa: E402
-from litevlp_train.cli import app  # noqa: E402
-from litevlp_train.data import (  # noqa: E402
+from converters.convert import ConvertOptions, convert_dataset
+from converters.parse import parse_answer
+from litevlp_train import moc
+from litevlp_train.cli import app
+from litevlp_train.data import (
     IGNORE_INDEX,
     ChatEncoder,
     ConversationDataset,
@@ -22,9 +22,9 @@ from litevlp_train.data import (  # noqa: E402
     load_sets,
     row_turns,
 )
-from litevlp_train.model import LiteVLPForConditionalGeneration, ModelError, freeze_vision, load_model  # noqa: E402
-from litevlp_train.tiny import make_tiny  # noqa: E402
-from litevlp_train.train import make_collator, parse, train  # noqa: E402
+from litevlp_train.model import LiteVLPForConditionalGeneration, ModelError, freeze_vision, load_model
+from litevlp_train.tiny import make_tiny
+from litevlp_train.train import make_collator, parse, train
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -303,7 +303,9 @@ def original_layout(native_state: dict) -> dict:
             continue
         k = k.replace("model.vision_tower.embeddings.cls_token", "vision_model.embeddings.class_embedding")
         k = k.replace("model.vision_tower.embeddings.position_embeddings", "vision_model.embeddings.position_embedding")
-        k = k.replace("model.vision_tower.embeddings.patch_embeddings.projection", "vision_model.embeddings.patch_embedding")
+        k = k.replace(
+            "model.vision_tower.embeddings.patch_embeddings.projection", "vision_model.embeddings.patch_embedding"
+        )
         k = k.replace("model.vision_tower.encoder.layer.", "vision_model.encoder.layers.")
         k = k.replace(".attention.projection_layer.", ".attn.proj.")
         k = k.replace(".layernorm_before.", ".norm1.").replace(".layernorm_after.", ".norm2.")
@@ -324,7 +326,7 @@ def original_layout(native_state: dict) -> dict:
 
 def test_convert_internvl2_maps_the_original_layout(tiny, tmp_path):
     from safetensors.torch import save_file
-    from transformers import AutoTokenizer, InternVLConfig
+    from transformers import AutoTokenizer
 
     from litevlp_train.convert_internvl2 import convert
     from litevlp_train.tiny import tiny_config

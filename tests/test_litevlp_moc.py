@@ -4,7 +4,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from litevlp_train import moc  # noqa: E402
+from litevlp_train import moc
 
 BLOCK = 28
 
@@ -21,7 +21,8 @@ def sequence(n_images: int, grid: int, seed: int, p_change: float = 0.4):
         changed = torch.rand(grid * grid, generator=g) < p_change
         for t in torch.nonzero(changed).flatten().tolist():
             r, c = divmod(t, grid)
-            image[0, :, r * BLOCK:(r + 1) * BLOCK, c * BLOCK:(c + 1) * BLOCK] += torch.randn(3, BLOCK, BLOCK, generator=g)
+            block = (0, slice(None), slice(r * BLOCK, (r + 1) * BLOCK), slice(c * BLOCK, (c + 1) * BLOCK))
+            image[block] += torch.randn(3, BLOCK, BLOCK, generator=g)
         images.append(image)
         static.append(~changed)
     return images, torch.stack(static)
