@@ -23,7 +23,7 @@ from PIL import Image
 
 from . import moc
 
-IMAGE_TAG = re.compile(r"<image(\d+)>")
+IMAGE_TAG = re.compile(r"<image(\d*)>")  # <imageK> (main sets) or <image> (aux sets, images in order)
 IGNORE_INDEX = -100
 
 
@@ -128,9 +128,12 @@ class ChatEncoder:
 
 
 def prompt_order(human: str, n_images: int) -> list[int]:
-    """The image indices in the order the human turn's <imageK> tags show them (MOC compares in this order).
+    """The image indices in the order the human turn's <imageK> (or <image>) tags show them (MOC compares in this
+    order).
     Raises DataError when tags and images do not match one to one."""
-    refs = [int(k) for k in IMAGE_TAG.findall(human)]
+    tags = IMAGE_TAG.findall(human)
+    untagged = iter(range(len(tags)))
+    refs = [int(k) if k else next(untagged) for k in tags]
     if sorted(refs) != list(range(n_images)):
         raise DataError(
             f"the human turn refers to images {refs} but the sample has {n_images}; "

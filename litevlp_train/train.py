@@ -111,7 +111,7 @@ class ProgressLine(TrainerCallback):
             parts.append(f"train loss {logs['train_loss']:.4f}")
         line = " · ".join(parts)
         self.progress.update(self.task, line=line)
-        self.progress.console.log(f"step {state.global_step}: {line}")
+        self.progress.console.print(f"[dim]{time.strftime('%H:%M:%S')}[/dim] step {state.global_step}: {line}")
 
     def on_train_end(self, args, state, control, **kwargs):
         if self.progress is not None:

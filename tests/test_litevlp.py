@@ -20,6 +20,7 @@ from litevlp_train.data import (
     DataError,
     decode_images,
     load_sets,
+    prompt_order,
     row_turns,
 )
 from litevlp_train.model import LiteVLPForConditionalGeneration, ModelError, freeze_vision, load_model
@@ -97,6 +98,26 @@ def test_mismatched_image_tags_are_refused(encoder, rows):
     images = decode_images(rows[0]["images"])
     with pytest.raises(DataError, match="refers to images"):
         encoder.encode(human.replace("<image0>", ""), answer, images, rows[0]["image_roles"])
+
+
+def test_image_tags_order_the_images():
+    assert prompt_order("<image1>\nA <image0>\nB", 2) == [1, 0]
+    assert prompt_order("<image>\nWhere is it? <image>", 2) == [0, 1]  # the aux sets' untagged form
+    with pytest.raises(DataError, match="exactly once"):
+        prompt_order("<image0> <image0>", 2)
+
+
+def test_dynamic_tiling_expands_each_tile(tiny, rows):
+    i = multi_image_indices(rows, 1)[0]
+    human, answer = row_turns(rows[i])
+    encoder = ChatEncoder.from_pretrained(tiny, max_tiles=6)
+    f = encoder.encode(human, answer, decode_images(rows[i]["images"]), rows[i]["image_roles"])
+    tiles = [im.shape[0] for im in f.images]
+    assert all(t > 1 for t in tiles)  # a 256x128 frame: 2x1 tiles and the thumbnail
+    ids = torch.tensor(f.input_ids)
+    assert int((ids == encoder.context_id).sum()) == sum(tiles) * encoder.image_seq_length
+    p = moc.plan(f.images, f.roles, 28, moc.MOCConfig())
+    assert p.keep.numel() == sum(tiles) * encoder.image_seq_length
 
 
 def test_pixel_shuffle_token_order_is_row_major_over_28_pixel_blocks(tiny):
