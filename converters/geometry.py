@@ -10,11 +10,20 @@ from __future__ import annotations
 WIDTH, HEIGHT = 256, 128
 X_BOUNDS = (0.25, 0.75)  # table x (rows), metres
 Y_BOUNDS = (-0.5, 0.5)  # table y (columns), metres
+PIXEL_EPSILON = 1e-6  # pixels; far below float32's resolution of a recorded position (about 1e-5 pixels)
+
+
+def position_to_subpixel(x: float, y: float) -> tuple[float, float]:
+    """(column, row) of the table point (x, y) in the front view, not truncated."""
+    return (y + 0.5) * 251 + 3, (x - 0.25) * 178 + 34
 
 
 def position_to_pixel(x: float, y: float) -> tuple[int, int]:
     """(column, row) of the table point (x, y) in the front view, truncated as LLaRA does."""
-    return int((y + 0.5) * 251 + 3), int((x - 0.25) * 178 + 34)
+    col, row = position_to_subpixel(x, y)
+    # The epsilon makes the round trip pixel -> metres -> pixel exact (float error would truncate 0.999... to the
+    # pixel before), so an executed answer's history text repeats the answer's own numbers.
+    return int(col + PIXEL_EPSILON), int(row + PIXEL_EPSILON)
 
 
 def position_to_image(x: float, y: float) -> tuple[float, float]:
