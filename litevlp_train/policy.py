@@ -10,7 +10,7 @@ from PIL import Image
 
 from . import moc
 from .data import ChatEncoder
-from .model import load_model
+from .model import ModelError, check_native, load_model
 from .train import make_collator
 
 
@@ -64,10 +64,25 @@ class LiteVLPPolicy:
         self.model = None
 
 
+def check(arg: str | None, **options) -> None:
+    """Fail before `vimagen eval` writes anything when the checkpoint cannot be a LiteVLP one. Raises PolicyError."""
+    from vimagen.evaluation.policies.base import PolicyError
+
+    if not arg:
+        raise PolicyError("litevlp needs a checkpoint: --policy litevlp:PATH (a directory from `litevlp-train train`)")
+    try:
+        check_native(arg)
+    except ModelError as err:
+        raise PolicyError(str(err)) from None
+    needed = ("tokenizer_config.json", "preprocessor_config.json")
+    missing = [name for name in needed if not (Path(arg) / name).exists()]
+    if missing:
+        raise PolicyError(f"{arg} lacks {', '.join(missing)}; give a checkpoint written by `litevlp-train`")
+
+
 def make_policy(arg: str | None, **options) -> LiteVLPPolicy:
     """The registry's factory: `arg` is the checkpoint path; `device` and `max_new_tokens` are read from the
     options, the rest (seed, timeout, ...) do not apply to a local greedy model."""
-    if not arg:
-        raise ValueError("litevlp needs a checkpoint: --policy litevlp:PATH (a directory from `litevlp-train train`)")
+    check(arg)
     kwargs = {k: options[k] for k in ("device", "max_new_tokens") if options.get(k) is not None}
     return LiteVLPPolicy(arg, **kwargs)

@@ -230,10 +230,10 @@ def request_from_row(row):
     )
 
 
-def test_overfit_eight_samples_then_greedy_generation_reproduces_the_answers(litevlp_m, tiny, rows, hf_cache, tmp_path):
-    from litevlp_train.policy import make_policy
-
-    out = tmp_path / "run"
+@pytest.fixture(scope="module")
+def overfit(litevlp_m, tiny, hf_cache, tmp_path_factory):
+    """The tiny model trained for 160 steps on 8 real litevlp-m samples (one batch)."""
+    out = tmp_path_factory.mktemp("overfit") / "run"
     args = parse([
         "--model", str(tiny), "--data", str(litevlp_m), "--output_dir", str(out), "--max_samples", "8",
         "--max_steps", "160", "--per_device_train_batch_size", "8", "--learning_rate", "5e-3",
@@ -241,8 +241,14 @@ def test_overfit_eight_samples_then_greedy_generation_reproduces_the_answers(lit
         "--seed", "0",
     ])
     train(*args)
-    assert (out / "model.safetensors").exists() and (out / "preprocessor_config.json").exists()
-    policy = make_policy(str(out), device="cpu", seed=3)  # options that do not apply are ignored
+    return out
+
+
+def test_overfit_eight_samples_then_greedy_generation_reproduces_the_answers(overfit, rows):
+    from litevlp_train.policy import make_policy
+
+    assert (overfit / "model.safetensors").exists() and (overfit / "preprocessor_config.json").exists()
+    policy = make_policy(str(overfit), device="cpu", seed=3)  # options that do not apply are ignored
     for i in range(8):
         request = request_from_row(rows[i])
         _, answer = row_turns(rows[i])
@@ -250,6 +256,26 @@ def test_overfit_eight_samples_then_greedy_generation_reproduces_the_answers(lit
         assert got == answer, (i, got, answer)
         assert len(parse_answer(got)) >= 1
     policy.close()
+
+
+def test_vimagen_eval_runs_the_litevlp_policy_end_to_end(overfit, tmp_path):
+    pytest.importorskip("vimagen.evaluation.policies")
+    import pyarrow.parquet as pq
+
+    from vimagen.cli import app as vimagen_app
+
+    out = tmp_path / "eval"
+    args = ["eval", "--policy", f"litevlp:{overfit}", "--format", "litevlp-m", "--tasks", "rotate,follow_order",
+            "--partitions", "L1", "--episodes", "1", "--max-steps", "2", "--workers", "1", "--out", str(out)]
+    result = CliRunner().invoke(vimagen_app, args)
+    assert result.exit_code == 0, result.output
+    rows = [r for shard in out.glob("*.parquet") for r in pq.ParquetFile(shard).read().to_pylist()]
+    assert len(rows) == 2 and {r["task"] for r in rows} == {"rotate", "follow_order"}
+    assert all(r["steps"] >= 1 for r in rows)
+    bad = CliRunner().invoke(vimagen_app, [*args[:2], f"litevlp:{tmp_path / 'nothing'}", *args[3:-1],
+                                           str(tmp_path / "eval2")])
+    assert bad.exit_code != 0 and "config.json not found" in bad.output
+    assert not (tmp_path / "eval2").exists()
 
 
 def test_training_resumes_from_its_last_checkpoint(litevlp_m, tiny, hf_cache, tmp_path, monkeypatch):
