@@ -1,12 +1,13 @@
 """MOC on our data: the image-token reduction per task and overall, and what it saves in a training step.
 
-    python benchmarks/moc.py --data DIR [--scope all|observations] [--limit N] [--steps 5] [--batch 4]
+    python benchmarks/moc.py --data DIR [--scope all|observations] [--limit N] [--steps 5] [--batch 8]
 
 DIR is a litevlp-m conversion (`vimagen convert DATASET --format litevlp-m --out DIR`). The reduction uses
 InternVL's preprocessing (one 448-pixel tile per image, 28-pixel blocks, 256 tokens per image), the same code as
 training (`litevlp_train.stats`). The step time is a tiny random InternVL (vision hidden 64, 2 layers, but 448-pixel
-tiles so that each image is 256 tokens as in the full model; Qwen2 hidden 64, 2 layers) trained on a batch of the
-set's multi-image samples on this CPU, forward + backward + AdamW, with MOC and without, in the same run; medians.
+tiles so that each image is 256 tokens as in the full model; Qwen2 hidden 64, 2 layers) trained on one batch of
+multi-image samples (from as many tasks as the batch holds) on this CPU, forward + backward + AdamW, with MOC and
+without, in the same run; medians.
 LiteVLP reports about 60 % fewer image tokens and 47.5 % less training time (full model, GPUs).
 """
 
@@ -34,10 +35,20 @@ def step_times(model, batch, steps: int) -> list[float]:
     return times[1:]
 
 
-def multi_image_rows(rows, n: int) -> list[int]:
-    """The first n samples with more than one image (where MOC has something to compare)."""
-    roles = rows["image_roles"]
-    return [i for i in range(len(rows)) if len(roles[i]) > 1][:n]
+def spread_rows(rows, n: int) -> list[int]:
+    """n samples with more than one image (where MOC has something to compare), taken from as many tasks as
+    possible: the first such sample of each task in turn."""
+    roles, tasks = rows["image_roles"], rows["task"]
+    by_task: dict[str, list[int]] = {}
+    for i in range(len(rows)):
+        if len(roles[i]) > 1:
+            by_task.setdefault(tasks[i], []).append(i)
+    picks: list[int] = []
+    while len(picks) < n and any(by_task.values()):
+        for queue in by_task.values():
+            if queue and len(picks) < n:
+                picks.append(queue.pop(0))
+    return picks
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -47,7 +58,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--eps", type=float, default=1e-5)
     parser.add_argument("--limit", type=int, default=None, help="Count the first N samples only.")
     parser.add_argument("--steps", type=int, default=5, help="Timed training steps per variant.")
-    parser.add_argument("--batch", type=int, default=4, help="Samples per training step.")
+    parser.add_argument("--batch", type=int, default=8, help="Samples per training step.")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's).")
     args = parser.parse_args(argv)
 
@@ -81,7 +92,7 @@ def main(argv: list[str] | None = None) -> None:
         ckpt = make_tiny(Path(tmp) / "tiny448", data=args.data, image_size=448)
         encoder = ChatEncoder.from_pretrained(ckpt)
         rows = load_sets([args.data], cache_dir=str(Path(tmp) / "cache"))
-        picks = multi_image_rows(rows, args.batch)
+        picks = spread_rows(rows, args.batch)
         dataset = ConversationDataset(rows, encoder)
         features = [dataset[i] for i in picks]
         results = {}

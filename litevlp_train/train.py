@@ -16,7 +16,7 @@ from pathlib import Path
 from transformers import Trainer, TrainerCallback, TrainingArguments
 from transformers.trainer_callback import PrinterCallback, ProgressCallback
 
-from .data import ChatEncoder, Collator, ConversationDataset, load_sets
+from .data import ChatEncoder, Collator, ConversationDataset, DataError, load_sets
 from .moc import DEFAULT_EPS, MOCConfig
 from .model import LiteVLPForConditionalGeneration, freeze_vision, load_model
 
@@ -186,6 +186,12 @@ def make_collator(model: LiteVLPForConditionalGeneration, encoder: ChatEncoder, 
 def train(model_args: ModelArguments, data_args: DataArguments, training_args: TrainingArguments) -> Path:
     """Train (resuming from OUT's last checkpoint if there is one) and write the final model to OUT."""
     out = Path(training_args.output_dir)
+    if training_args.n_gpu > 1:
+        # torch.nn.DataParallel would split pixel_values and the MOC masks apart from the samples they belong to.
+        raise DataError(
+            f"{training_args.n_gpu} GPUs in one process; launch one process per GPU: "
+            f"torchrun --nproc_per_node {training_args.n_gpu} -m litevlp_train.cli train ... (or accelerate launch)"
+        )
     model, encoder, dataset, collator = build(model_args, data_args, training_args)
     if training_args.gradient_checkpointing:
         training_args.gradient_checkpointing_kwargs = {"use_reentrant": False}
