@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> None:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    console = Console()
+    console = Console(width=120)
     config = moc.MOCConfig(True, args.eps, args.scope)
     t0 = time.perf_counter()
     try:

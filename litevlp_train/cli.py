@@ -86,7 +86,7 @@ def moc_stats(
         stats = count(data, moc.MOCConfig(True, eps, scope), image_size, 28, max_tiles, limit=limit)
     except _errors() as err:
         _fail(str(err))
-    Console().print(stats_table(stats))
+    Console(width=120).print(stats_table(stats))
 
 
 @app.command("convert-internvl2")

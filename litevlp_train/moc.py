@@ -78,8 +78,9 @@ def static_tokens(
 ) -> list[torch.Tensor]:
     """For each image (tiles, 3, S, S), a bool per token: True where the block equals the previous compared image's.
 
-    The first compared image is never static; images outside the scope, and images whose tile count differs from
-    the previous one's, are compared with nothing (all kept) but still start the chain for the next image."""
+    The first compared image is never static. Images outside the scope are not compared and are skipped by the
+    chain (the next image in scope is compared with the last one in scope); an image whose tile count differs
+    from the previous one's is compared with nothing (all kept) but is the one the next image is compared with."""
     out: list[torch.Tensor] = []
     previous: torch.Tensor | None = None
     for image, role in zip(images, roles, strict=True):
@@ -100,9 +101,9 @@ def run_lengths(static: list[torch.Tensor], roles: Sequence[str], config: MOCCon
     A run continues into the next compared image while that image's token is static."""
     lengths = [torch.where(s, 0, 1).long() for s in static]  # images outside the scope: runs of 1
     compared = [i for i, r in enumerate(roles) if config.scope == "all" or r in OBSERVATION_ROLES]
-    # Walk the compared images backwards: a token's run is 1 + the run of the same token in the next image, when
-    # the next image's token is static (then that token's own length is 0 and its run is credited here).
-    carry: torch.Tensor | None = None  # run length carried back from the next compared image, per token
+    # Walk the compared images backwards, carrying per token the length of the run that continues into the next
+    # compared image (non-zero only where that image's token is static, i.e. dropped into this one's run).
+    carry: torch.Tensor | None = None
     for i in reversed(compared):
         n = lengths[i].numel()
         total = torch.ones(n, dtype=torch.long)

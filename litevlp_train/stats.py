@@ -75,7 +75,7 @@ def stats_table(stats: MOCStats, title: str = "MOC image tokens"):
 
     table = Table(title=title)
     for name in ("task", "samples", "image tokens", "kept", "dropped", "reduction"):
-        table.add_column(name, justify="left" if name == "task" else "right")
+        table.add_column(name, justify="left" if name == "task" else "right", no_wrap=name == "task")
     rows = sorted(stats.tasks.items()) + [("all", stats.total)]
     for task, c in rows:
         table.add_row(task, str(c.samples), str(c.image_tokens), str(c.kept), str(c.image_tokens - c.kept),
