@@ -69,15 +69,17 @@ def check(arg: str | None, **options) -> None:
     from vimagen.evaluation.policies.base import PolicyError
 
     if not arg:
-        raise PolicyError("litevlp needs a checkpoint: --policy litevlp:PATH (a directory from `litevlp-train train`)")
+        raise PolicyError(
+            "policy 'litevlp' needs a checkpoint: --policy litevlp:PATH (a directory from `litevlp-train train`)"
+        )
     try:
         check_native(arg)
     except ModelError as err:
-        raise PolicyError(str(err)) from None
+        raise PolicyError(f"policy 'litevlp': {err}") from None
     needed = ("tokenizer_config.json", "preprocessor_config.json")
     missing = [name for name in needed if not (Path(arg) / name).exists()]
     if missing:
-        raise PolicyError(f"{arg} lacks {', '.join(missing)}; give a checkpoint written by `litevlp-train`")
+        raise PolicyError(f"policy 'litevlp': {arg} lacks {', '.join(missing)}; give a checkpoint from `litevlp-train`")
 
 
 def make_policy(arg: str | None, **options) -> LiteVLPPolicy:
