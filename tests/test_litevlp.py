@@ -271,7 +271,9 @@ def test_vimagen_eval_runs_the_litevlp_policy_end_to_end(overfit, tmp_path):
     assert result.exit_code == 0, result.output
     rows = [r for shard in out.glob("*.parquet") for r in pq.ParquetFile(shard).read().to_pylist()]
     assert len(rows) == 2 and {r["task"] for r in rows} == {"rotate", "follow_order"}
-    assert all(r["steps"] >= 1 for r in rows)
+    assert all(r["steps"] >= 1 and r["policy"] == f"litevlp:{overfit}" for r in rows)
+    # The model answered every step (whether the answer reads as an action is the model's business, not the loop's).
+    assert all(s["answer"].startswith("Step ") for r in rows for s in r["step_records"])
     bad = CliRunner().invoke(vimagen_app, [*args[:2], f"litevlp:{tmp_path / 'nothing'}", *args[3:-1],
                                            str(tmp_path / "eval2")])
     assert bad.exit_code != 0 and "config.json not found" in bad.output
