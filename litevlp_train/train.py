@@ -207,18 +207,21 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
     trainer.remove_callback(ProgressCallback)
     trainer.add_callback(ProgressLine())
     trainer.train(resume_from_checkpoint=last_checkpoint(out))
-    if trainer.is_world_process_zero():
-        save_final(trainer, encoder, out)
+    save_final(trainer, encoder, out)
     return out
 
 
 def save_final(trainer: Trainer, encoder: ChatEncoder, out: Path) -> None:
-    """The final model into OUT itself, written to a temporary directory first, then moved file by file."""
+    """The final model into OUT itself, written to a temporary directory first, then moved file by file. Every
+    process calls it (FSDP and DeepSpeed gather the weights); the main one writes."""
     from .tiny import save_processor
 
     tmp = out / ".final.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
+    if trainer.is_world_process_zero():
+        shutil.rmtree(tmp, ignore_errors=True)
     trainer.save_model(str(tmp))
+    if not trainer.is_world_process_zero():
+        return
     save_processor(tmp, encoder.tokenizer, encoder.image_processor, encoder.image_seq_length)
     for path in tmp.iterdir():
         os.replace(path, out / path.name)
