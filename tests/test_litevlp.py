@@ -46,7 +46,8 @@ def litevlp_m(small_dataset, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def tiny(litevlp_m, tmp_path_factory):
-    return make_tiny(tmp_path_factory.mktemp("ckpt") / "tiny", data=litevlp_m)
+    # 112-pixel tiles: 16 tokens of 28x28 pixels per image, so MOC finds static blocks in real frames.
+    return make_tiny(tmp_path_factory.mktemp("ckpt") / "tiny", data=litevlp_m, image_size=112)
 
 
 @pytest.fixture(scope="module")
@@ -244,9 +245,14 @@ def overfit(litevlp_m, tiny, hf_cache, tmp_path_factory):
     return out
 
 
-def test_overfit_eight_samples_then_greedy_generation_reproduces_the_answers(overfit, rows):
+def test_overfit_eight_samples_then_greedy_generation_reproduces_the_answers(overfit, rows, encoder, tiny):
     from litevlp_train.policy import make_policy
 
+    # MOC was at work: the eight samples' batch loses image tokens (and trains their length embeddings).
+    batch = make_collator(load_model(tiny), encoder, moc.MOCConfig())(
+        [ConversationDataset(rows, encoder)[i] for i in range(8)]
+    )
+    assert 0 < int((~batch["moc_keep"]).sum()) < batch["moc_keep"].numel()
     assert (overfit / "model.safetensors").exists() and (overfit / "preprocessor_config.json").exists()
     policy = make_policy(str(overfit), device="cpu", seed=3)  # options that do not apply are ignored
     for i in range(8):
