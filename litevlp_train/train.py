@@ -63,7 +63,8 @@ class LiteVLPTrainingArguments(TrainingArguments):
 class ProgressLine(TrainerCallback):
     """A rich progress bar with loss, learning rate, tokens/s and MOC's drop rate, on the main process."""
 
-    def __init__(self):
+    def __init__(self, moc_enabled: bool = True):
+        self.moc_enabled = moc_enabled
         self.progress = None
         self.task = None
         self.seen = {"image_tokens": 0, "kept_tokens": 0, "tokens": 0}
@@ -105,7 +106,9 @@ class ProgressLine(TrainerCallback):
             parts.append(f"lr {logs['learning_rate']:.2e}")
         if delta["tokens"]:
             parts.append(f"{delta['tokens'] / elapsed:,.0f} tok/s")
-        if delta["image_tokens"]:
+        if not self.moc_enabled:
+            parts.append("MOC off")
+        elif delta["image_tokens"]:
             parts.append(f"MOC drop {1 - delta['kept_tokens'] / delta['image_tokens']:.1%}")
         if "train_loss" in logs:
             parts.append(f"train loss {logs['train_loss']:.4f}")
@@ -205,7 +208,7 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
     )
     trainer.remove_callback(PrinterCallback)
     trainer.remove_callback(ProgressCallback)
-    trainer.add_callback(ProgressLine())
+    trainer.add_callback(ProgressLine(model_args.moc))
     trainer.train(resume_from_checkpoint=last_checkpoint(out))
     save_final(trainer, encoder, out)
     return out
