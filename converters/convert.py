@@ -180,9 +180,15 @@ def _convert_unit(args) -> tuple[str, dict[str, int]]:
 
 
 def _worker_init(parent: int) -> None:
-    """Pool workers die with the parent, so a killed convert leaves no worker writing into its output."""
+    """Pool workers die with the parent, so a killed convert leaves no worker writing into its output; they leave
+    SIGINT to the parent and die of SIGTERM at once (the pool terminates them so), never through the CLI's
+    handler that the fork copied."""
+    import signal
+
     from vimagen.generation.workers import _die_with_parent
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _die_with_parent(parent)
 
 
