@@ -181,8 +181,7 @@ def _convert_unit(args) -> tuple[str, dict[str, int]]:
 
 def _worker_init(parent: int) -> None:
     """Pool workers die with the parent, so a killed convert leaves no worker writing into its output; they leave
-    SIGINT to the parent and die of SIGTERM at once (the pool terminates them so), never through the CLI's
-    handler that the fork copied."""
+    SIGINT to the parent and die of SIGTERM at once (the pool terminates them so)."""
     import signal
 
     from vimagen.generation.workers import _die_with_parent
@@ -399,7 +398,7 @@ def _convert_into(out: Path, source: Source, options: ConvertOptions, meta: dict
     if workers <= 1 or len(todo) <= 1:
         done(map(_convert_unit, todo))
     else:
-        context = multiprocessing.get_context("fork")
+        context = multiprocessing.get_context("spawn")  # a fork would copy the caller's threads, locks and handlers
         with context.Pool(min(workers, len(todo)), _worker_init, (os.getpid(),)) as pool:
             done(pool.imap_unordered(_convert_unit, todo))
     meta.update(count_samples([out / n for n in names]))
