@@ -49,6 +49,17 @@ def test_object_assets_stay_on_white(world):
         assert (rgb[segm == 255] == 255).all() and (segm == info.obj_id).any()
 
 
+def test_bowl_asset_sits_where_vimas_off_centre_bowl_does(world):
+    world.reset()
+    info = world.add_object("bowl", "red", (0.5, 0.0))
+    asset = world.render_object_asset(info)
+    rows, cols = np.nonzero(asset.segm_front == info.obj_id)
+    assert abs(cols.mean() - 117) <= 3 and abs(rows.mean() - 67) <= 3  # VIMA's front centroid (col, row)
+    obs = world.observe()
+    rows, cols = np.nonzero(obs.segm_top == info.obj_id)  # the scene's bowl is not moved
+    assert abs(cols.mean() - 128) <= 3
+
+
 # VIMA's median top-view pixel count of each shape in its scenes (vimabench-measured.json, "shapes")
 VIMA_SCENE_TOP_PX = {
     "L-shaped block": 297, "block": 310, "bowl": 1984, "container": 1653, "cross": 435, "diamond": 364,

@@ -34,6 +34,9 @@ ROBOT_BODIES = {"suction": 3, "spatula": 2}
 FIRST_OBJECT_ID = {ee: TABLE_ID + 1 + n for ee, n in ROBOT_BODIES.items()}
 
 ASSET_YAW = math.pi / 2  # object prompt assets show the object turned this far from its yaw-0 pose
+# VIMA's bowl mesh lies 4.4 cm off its origin along both axes, so its prompt pictures show it there (front centroid
+# column 117, row 67). Only the pictures move: in scenes our bowl stays centred, so what is placed on it lands inside.
+ASSET_OFFSET = {"bowl": (-0.044, -0.044)}
 
 _TABLE_RGBA = (0.2, 0.2, 0.2, 1.0)
 # VIMA's plane has only a collision box, which TinyRenderer draws in its default white: the floor beyond the table
@@ -268,7 +271,8 @@ class World:
         asset, mesh_scale = shapes.sized_asset(shape, scale3)
         vis = st.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=mesh_scale)
         z = asset.spec.size[2] * mesh_scale[2] / 2 if asset.spec.category == "dragged" else 0.0
-        body = st.createMultiBody(0, -1, vis, (WORKSPACE_CENTRE[0], WORKSPACE_CENTRE[1], z),
+        dx, dy = ASSET_OFFSET.get(shape, (0.0, 0.0))
+        body = st.createMultiBody(0, -1, vis, (WORKSPACE_CENTRE[0] + dx, WORKSPACE_CENTRE[1] + dy, z),
                                   yaw_quaternion(ASSET_YAW))
         st.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1),
                              textureUniqueId=st.loadTexture(str(textures.texture_path(texture))))
