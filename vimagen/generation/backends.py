@@ -111,6 +111,11 @@ class LocalBackend:
                 if proc.is_alive():
                     proc.kill()
                     proc.join()
+            # A worker stopped in the instant between creating its temporary shard and guarding it (or killed
+            # after the grace period) leaves that file: it was ours, and nobody writes it any more.
+            for proc in procs:
+                for tmp in Path(out_dir).glob(f".*.tmp-{proc.pid}"):
+                    tmp.unlink(missing_ok=True)
             for q in (todo, events):
                 q.cancel_join_thread()
                 q.close()
