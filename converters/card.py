@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from vimagen import GENERATOR_VERSION
-from vimagen.recorder import temp_name
+from vimagen.recorder import write_text_atomic
 
 CARD = "README.md"
 
@@ -61,11 +61,4 @@ make `load_dataset` read the Parquet shards here (and not the files of an export
 
 
 def write_card(out: Path, meta: dict) -> None:
-    path = Path(out) / CARD
-    tmp = temp_name(path)
-    try:
-        tmp.write_text(card_text(Path(out), meta))
-        tmp.replace(path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    write_text_atomic(Path(out) / CARD, card_text(Path(out), meta))

@@ -26,7 +26,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from vimagen.recorder import file_sha256
+from vimagen.recorder import file_sha256, temp_name
 
 from .convert import KIND, read_meta
 from .episodes import ConvertError
@@ -137,7 +137,7 @@ def export_conversion(conv: str | Path, out: str | Path, target: str) -> int:
     out = out.resolve()
     if out.parent.is_dir():
         remove_stale_temporaries(out)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    tmp = temp_name(out)
     name = f"vimagen_{meta['format']}"
     images_dir = tmp if target == "llara" else tmp / "images"
     written: set[str] = set()

@@ -31,6 +31,7 @@ import cv2
 import numpy as np
 import pyarrow as pa
 
+from vimagen.recorder import temp_name
 from vimagen.sim.world import FIRST_OBJECT_ID, TABLE_ID
 
 from .episodes import ConvertError, decode_png, read_episodes, shard_paths
@@ -137,7 +138,7 @@ def export_vima(dataset: str | Path, out: str | Path, layout: str = "zip") -> in
     if out.exists():
         raise ConvertError(f"export target {out} already exists; choose another --out or remove it")
     out = out.resolve()
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    tmp = temp_name(out)
     stats: dict[str, dict] = defaultdict(lambda: {"steps": [], "seeds": []})
     try:
         tmp.mkdir(parents=True)

@@ -366,24 +366,11 @@ def stats(dataset: Path = typer.Argument(..., help="A generated dataset director
         console.print(f"  failure x{count}: {reason}", highlight=False)
 
 
-def _being_written(dataset: Path) -> bool:
-    """Whether a `vimagen generate` holds the output's lock now (it is running)."""
-    import fcntl
-
-    fd = os.open(dataset, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        return False
-    except BlockingIOError:
-        return True
-    finally:
-        os.close(fd)
-
-
 @app.command()
 @one_line_errors()
 def validate(dataset: Path = typer.Argument(..., help="A generated (or converted) dataset directory.")) -> None:
     """Check every shard (schema, images, T+1 observations, actions in the workspace) and the manifest."""
+    from vimagen.generation.generate import is_busy
     from vimagen.generation.validate import validate as check
     from vimagen.quiet import silenced
 
@@ -391,7 +378,7 @@ def validate(dataset: Path = typer.Argument(..., help="A generated (or converted
         check_dataset_dir(dataset, "validate")
     except UsageError as err:
         fail(str(err))
-    if _being_written(dataset):
+    if is_busy(dataset):
         fail(f"{dataset} is being written by a running vimagen command (it holds the output's lock); validate "
              f"it once that run has ended", code=1)
     with silenced(2):  # libpng prints its own "libpng error:" lines; every problem is reported below

@@ -1,7 +1,6 @@
 """Contact sheet of one episode: the prompt, its assets, each observation in both views, actions drawn on them."""
 from __future__ import annotations
 
-import os
 import textwrap
 from pathlib import Path
 
@@ -9,6 +8,7 @@ import cv2
 import numpy as np
 
 from vimagen.dataset import image
+from vimagen.recorder import temp_name
 from vimagen.sim.cameras import CAMERAS
 
 _PAD = 6
@@ -95,7 +95,7 @@ def write_image(path: str | Path, rgb: np.ndarray) -> None:
     if not ok:
         raise ValueError(f"cannot encode the contact sheet as {suffix}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = temp_name(path)
     try:
         tmp.write_bytes(buf.tobytes())
         tmp.replace(path)

@@ -21,7 +21,7 @@ from typing import Iterator
 
 from vimagen.generation import workers
 from vimagen.generation.generate import EpisodeDone, GenerationError, UnitResult, WorkUnit, drive, iter_unit
-from vimagen.recorder import GenerationConfig
+from vimagen.recorder import GenerationConfig, temp_name
 from vimagen.sim.world import World
 
 BACKENDS = ("local", "ray")
@@ -197,7 +197,7 @@ def _ray_unit(unit: WorkUnit, config: GenerationConfig, progress) -> tuple[UnitR
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = temp_name(path)
     try:
         with open(tmp, "wb") as f:
             f.write(data)

@@ -1,12 +1,12 @@
 """The dataset card: README.md in the output, with its counts and the exact command that makes it again."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from vimagen import GENERATOR_VERSION
 from vimagen.generation.manifest import CARD, Manifest
 from vimagen.generation.stats import COLUMNS, dataset_stats, human_bytes, rows
+from vimagen.recorder import write_text_atomic
 
 
 def card_text(out_dir: Path, manifest: Manifest) -> str:
@@ -71,7 +71,4 @@ Card written by {GENERATOR_VERSION}.
 
 
 def write_card(out_dir: Path, manifest: Manifest) -> None:
-    path = Path(out_dir) / CARD
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(card_text(Path(out_dir), manifest))
-    tmp.replace(path)
+    write_text_atomic(Path(out_dir) / CARD, card_text(Path(out_dir), manifest))

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from vimagen.generation.generate import Job, finish, locked, shard_intact
 from vimagen.generation.manifest import Manifest, differences, load_manifest
+from vimagen.recorder import temp_name
 
 
 def merge(out_dir: Path, inputs: list[Path]) -> Manifest:
@@ -71,7 +72,7 @@ def merge(out_dir: Path, inputs: list[Path]) -> Manifest:
 
 def _place(src: Path, dst: Path) -> None:
     """Hard-link (same file system) or copy `src` to `dst`, atomically."""
-    tmp = dst.with_name(f".{dst.name}.tmp-{os.getpid()}")
+    tmp = temp_name(dst)
     try:
         try:
             os.link(src, tmp)
