@@ -181,13 +181,12 @@ def _convert_unit(args) -> tuple[str, dict[str, int]]:
 
 def _worker_init(parent: int) -> None:
     """Pool workers die with the parent, so a killed convert leaves no worker writing into its output; they leave
-    SIGINT to the parent and die of SIGTERM at once (the pool terminates them so)."""
+    SIGINT to the parent (spawned, they take SIGTERM's default action: the pool terminates them so)."""
     import signal
 
     from vimagen.generation.workers import _die_with_parent
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _die_with_parent(parent)
 
 

@@ -205,23 +205,7 @@ def request_from_row(row):
     """A policy request as `vimagen eval` builds it, from a converted sample."""
     import numpy as np
 
-    try:
-        from vimagen.evaluation.policies.base import Request
-    except ImportError:  # the evaluation package is not on this branch yet: the same fields
-        from dataclasses import dataclass
-
-        @dataclass(frozen=True)
-        class Request:
-            id: str
-            format: str
-            task: str
-            partition: str
-            seed: int
-            step: int
-            human: str
-            images: tuple
-            image_roles: tuple
-            detections: object
+    from vimagen.evaluation.policies.base import Request
 
     human, _ = row_turns(row)
     images = tuple(np.asarray(im) for im in decode_images(row["images"]))

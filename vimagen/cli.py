@@ -118,17 +118,8 @@ def one_line_errors(fix: str = "choose another --out", resumable: bool = False):
     return wrap
 
 
-_MAIN_PID = os.getpid()
-
-
 def _sigterm(signum, frame) -> None:
-    if os.getpid() != _MAIN_PID:
-        # A forked worker (convert's pool) inherits this handler and may be anywhere, even inside the fork that
-        # made it, where an exception would unwind multiprocessing's own code: die as SIGTERM always made it die.
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        os.kill(os.getpid(), signal.SIGTERM)
-        return
-    raise Stopped()
+    raise Stopped()  # every worker process is spawned, so none inherits this handler
 
 
 def _version(value: bool) -> None:
