@@ -154,6 +154,8 @@ def main(argv: list[str] | None = None) -> None:
                    help="Closed-loop episodes per task at each measurement during training.")
     p.add_argument("--eval-episodes", type=int, default=DEFAULTS["eval_episodes"])
     p.add_argument("--first-seed", type=int, default=200_000)
+    p.add_argument("--max-tokens", type=int, default=192,
+                   help="Longest answer generated in closed loop (an untrained model writes to the limit).")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0, help="Seed of the model's weights and of the training order.")
@@ -190,7 +192,8 @@ def main(argv: list[str] | None = None) -> None:
         stages.run("make-model", trainer + ["make-model", str(model), "--preset", args.preset, *size, *vocab,
                                             "--seed", str(args.seed)])
     common_eval = ["--partitions", "L1", "--tasks", args.tasks, "--episodes", str(args.eval_episodes),
-                   "--first-seed", str(args.first_seed), "--workers", "1" if args.device == "cuda" else str(args.workers)]
+                   "--first-seed", str(args.first_seed), "--max-tokens", str(args.max_tokens),
+                   "--workers", "1" if args.device == "cuda" else str(args.workers)]
     stages.run("eval untrained", vimagen + ["eval", "--policy", f"litevlp:{model}", *common_eval,
                                             "--out", str(work / "eval-untrained")])
     run = work / "run"

@@ -39,6 +39,7 @@ class Encoded:
     answer_mask: list[bool]
     images: list[torch.Tensor]  # per image: (tiles, 3, S, S), normalised pixels
     roles: list[str]
+    grounding: list[int] | None = None  # per image token: the class `litevlp_train.grounding` gives it, or None
 
     @property
     def pixel_values(self) -> torch.Tensor:
@@ -244,9 +245,10 @@ def spread_over_tasks(rows, n: int) -> list[int]:
 class ConversationDataset(torch.utils.data.Dataset):
     """Map-style view of converted sets for the Trainer: each item is encoded when it is asked for."""
 
-    def __init__(self, rows, encoder: ChatEncoder):
+    def __init__(self, rows, encoder: ChatEncoder, grounding=None):
         self.rows = rows
         self.encoder = encoder
+        self.grounding = grounding  # a grounding.BoxIndex: image-token targets for described observations
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -254,7 +256,13 @@ class ConversationDataset(torch.utils.data.Dataset):
     def __getitem__(self, index: int) -> Encoded:
         row = self.rows[int(index)]
         human, answer = row_turns(row)
-        return self.encoder.encode(human, answer, decode_images(row["images"]), row["image_roles"])
+        encoded = self.encoder.encode(human, answer, decode_images(row["images"]), row["image_roles"])
+        if self.grounding is not None:
+            from .grounding import sample_targets
+
+            encoded.grounding = sample_targets(self.grounding, row.get("episode"), row.get("step"), encoded.roles,
+                                               [t.shape[0] for t in encoded.images], self.encoder.image_seq_length)
+        return encoded
 
     def lengths(self) -> list[int]:
         """Every sample's token count before MOC (`ChatEncoder.length`), read from the text columns only: what
@@ -309,4 +317,8 @@ class Collator:
             out["pixel_values"] = torch.cat(pixels)
             out["moc_keep"] = torch.cat(keeps)
             out["moc_lengths"] = torch.cat(lengths)
+        if any(f.grounding is not None for f in features):  # per image token, before MOC: the ViT sees them all
+            out["grounding_labels"] = torch.tensor(
+                [t for f, k in zip(features, keeps) for t in (f.grounding or [IGNORE_INDEX] * k.numel())],
+                dtype=torch.long)
         return out

@@ -29,7 +29,28 @@ class LiteVLPForConditionalGeneration(InternVLForConditionalGeneration):
         config.moc_max_run = max_run
         self.moc_length_embedding = moc.LengthEmbedding(max_run, config.text_config.hidden_size)
         self.moc_stats = {"image_tokens": 0, "kept_tokens": 0, "tokens": 0}
+        self.grounding_stats = {"loss_sum": 0.0, "batches": 0}
+        # Grounding supervision (litevlp_train.grounding): one class per image token, from the projected features.
+        classes = getattr(config, "grounding_classes", 0) or 0
+        self.grounding_head = torch.nn.Linear(config.text_config.hidden_size, classes) if classes else None
         self.post_init()
+
+    def add_grounding_head(self, names: list[str], weight: float) -> None:
+        """A fresh grounding head over `names` (class 0 is background), recorded in the config so that the saved
+        checkpoint loads with it. An existing head over the same names is kept (a resumed run)."""
+        names = list(names)
+        if self.grounding_head is not None and getattr(self.config, "grounding_names", None) == names:
+            self.config.grounding_weight = weight
+            return
+        self.config.grounding_classes = len(names) + 1
+        self.config.grounding_names = names
+        self.config.grounding_weight = weight
+        generator = torch.Generator().manual_seed(0)  # the same head for the same names: runs repeat
+        head = torch.nn.Linear(self.config.text_config.hidden_size, len(names) + 1)
+        with torch.no_grad():
+            head.weight.normal_(0.0, self.config.text_config.initializer_range, generator=generator)
+            head.bias.zero_()
+        self.grounding_head = head.to(next(self.parameters()).device)
 
     def _init_weights(self, module):
         super()._init_weights(module)  # N(0, 0.02) for every nn.Embedding, the run-length table included
@@ -54,17 +75,30 @@ class LiteVLPForConditionalGeneration(InternVLForConditionalGeneration):
         moc_lengths: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Token embeddings with the (kept) projected image features at the image-context positions."""
+        return self._embed(input_ids, pixel_values, moc_keep, moc_lengths)[0]
+
+    def _embed(self, input_ids, pixel_values=None, moc_keep=None, moc_lengths=None):
+        """(embeddings, every image token's projected features before MOC, or None)."""
         embeds = self.get_input_embeddings()(input_ids)
         if pixel_values is None:
-            return embeds
+            return embeds, None
         features = self.model.get_image_features(pixel_values=pixel_values, return_dict=True).pooler_output
         features = features.reshape(-1, features.shape[-1])
+        projected = features
         if moc_keep is not None:
             features = moc.compress(features, moc_keep, moc_lengths, self.moc_length_embedding)
         mask = input_ids == self.config.image_token_id
         if int(mask.sum()) != features.shape[0]:
             raise ValueError(f"{int(mask.sum())} image-context tokens but {features.shape[0]} image features")
-        return embeds.masked_scatter(mask.unsqueeze(-1), features.to(embeds.dtype))
+        return embeds.masked_scatter(mask.unsqueeze(-1), features.to(embeds.dtype)), projected
+
+    def grounding_loss(self, projected: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+        """Cross-entropy of the grounding head over the labelled image tokens (labels -100 are ignored)."""
+        logits = self.grounding_head(projected.to(self.grounding_head.weight.dtype))
+        loss = torch.nn.functional.cross_entropy(logits.float(), labels.to(logits.device), ignore_index=-100)
+        self.grounding_stats["loss_sum"] += float(loss.detach())
+        self.grounding_stats["batches"] += 1
+        return loss
 
     def forward(
         self,
@@ -75,19 +109,25 @@ class LiteVLPForConditionalGeneration(InternVLForConditionalGeneration):
         labels=None,
         moc_keep=None,
         moc_lengths=None,
+        grounding_labels=None,
         **kwargs,
     ):
+        aux = None
         if inputs_embeds is None:
-            inputs_embeds = self.embed(input_ids, pixel_values, moc_keep, moc_lengths)
+            inputs_embeds, projected = self._embed(input_ids, pixel_values, moc_keep, moc_lengths)
+            if grounding_labels is not None and self.grounding_head is not None and projected is not None \
+                    and bool((grounding_labels != -100).any()):
+                aux = self.grounding_loss(projected, grounding_labels)
             if pixel_values is not None and self.training:
                 image = int((input_ids == self.config.image_token_id).sum())
                 self.moc_stats["kept_tokens"] += image
                 self.moc_stats["image_tokens"] += image if moc_keep is None else int(moc_keep.numel())
                 real = attention_mask.sum() if attention_mask is not None else input_ids.numel()
                 self.moc_stats["tokens"] += int(real)
-        return super().forward(
-            inputs_embeds=inputs_embeds, attention_mask=attention_mask, labels=labels, **kwargs
-        )
+        outputs = super().forward(inputs_embeds=inputs_embeds, attention_mask=attention_mask, labels=labels, **kwargs)
+        if aux is not None and outputs.loss is not None:
+            outputs.loss = outputs.loss + getattr(self.config, "grounding_weight", 1.0) * aux
+        return outputs
 
 
 def _share_native_key_mapping() -> None:

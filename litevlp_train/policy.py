@@ -106,8 +106,11 @@ def request_defaults(arg: str | None) -> tuple[dict, str] | None:
 
 
 def make_policy(arg: str | None, **options) -> LiteVLPPolicy:
-    """The registry's factory: `arg` is the checkpoint path; `device` and `max_new_tokens` are read from the
+    """The registry's factory: `arg` is the checkpoint path; `device` and `max_tokens` (`vimagen eval --max-tokens`,
+    the answer's token limit; `max_new_tokens` is the same) are read from the
     options, the rest (seed, timeout, ...) do not apply to a local greedy model."""
     check(arg)
     kwargs = {k: options[k] for k in ("device", "max_new_tokens") if options.get(k) is not None}
+    if options.get("max_tokens") is not None:  # `vimagen eval --max-tokens N`
+        kwargs["max_new_tokens"] = options["max_tokens"]
     return LiteVLPPolicy(arg, **kwargs)

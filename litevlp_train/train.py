@@ -36,6 +36,9 @@ class ModelArguments:
     lora_alpha: float = field(default=32.0, metadata={"help": "LoRA scaling numerator (scale = alpha / r)."})
     lora_targets: str = field(default=LORA_TARGETS, metadata={"help": "The LLM's linear layers that get adapters."})
     lora_dropout: float = field(default=0.0, metadata={"help": "Dropout on the adapters' input."})
+    grounding_weight: float = field(default=0.0, metadata={
+        "help": "Weight of the image-token grounding loss (litevlp_train.grounding: each observation token names the "
+                "object centred in it, from the data's obj_det rows); 0: off."})
 
     @property
     def moc_config(self) -> MOCConfig:
@@ -207,6 +210,10 @@ class LiteVLPTrainer(Trainer):
         stats = getattr(unwrap(self.model), "moc_stats", None)
         if stats is not None:
             logs.update(self._figures(stats))
+        grounding = getattr(unwrap(self.model), "grounding_stats", None)
+        if grounding and grounding["batches"]:  # the mean since the last log
+            logs["grounding_loss"] = round(grounding["loss_sum"] / grounding["batches"], 4)
+            grounding.update(loss_sum=0.0, batches=0)
         super().log(logs, start_time)
 
     def _figures(self, stats: dict) -> dict[str, float]:
@@ -282,6 +289,19 @@ def build(model_args: ModelArguments, data_args: DataArguments, training_args: T
     if model_args.freeze_vision:
         freeze_vision(model)
     encoder = ChatEncoder.from_pretrained(model_args.model, data_args.max_tiles)
+    index = None
+    if model_args.grounding_weight < 0:
+        raise DataError(f"--grounding_weight must be >= 0 (got {model_args.grounding_weight})")
+    if model_args.grounding_weight > 0:
+        from .grounding import BoxIndex
+
+        if data_args.max_tiles != 1:
+            raise DataError("--grounding_weight needs --max_tiles 1 (its targets are one tile's token grid)")
+        index = BoxIndex.from_rows(rows)  # before --sets: obj_det describes the frames whether trained on or not
+        if not index:
+            raise DataError("--grounding_weight needs obj_det rows in --data (convert the episodes with --format "
+                            "aux-b and add that set)")
+        model.add_grounding_head(index.names, model_args.grounding_weight)
     if data_args.sets:
         rows = select_sets(rows, data_args.sets)
     if data_args.max_samples is not None:
@@ -295,7 +315,7 @@ def build(model_args: ModelArguments, data_args: DataArguments, training_args: T
         set_seed(training_args.seed)  # the adapters' random init: the same run again starts from the same weights
         model = apply_lora(model, model_args.lora_r, model_args.lora_alpha, model_args.lora_targets,
                            model_args.lora_dropout)
-    return model, encoder, ConversationDataset(rows, encoder), collator
+    return model, encoder, ConversationDataset(rows, encoder, index), collator
 
 
 def select_sets(rows, sets: list[str]):

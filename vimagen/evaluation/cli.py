@@ -153,7 +153,7 @@ def eval_command(
     timeout: float = typer.Option(60.0, help="Seconds per request (openai: per try, then retried; "
                                              "module:callable: then that episode's policy error)."),
     retries: int = typer.Option(2, help=f"openai: retries of a failed request (at most {MAX_RETRIES})."),
-    max_tokens: int = typer.Option(None, help="openai: at most this many answer tokens (default 256)."),
+    max_tokens: int = typer.Option(None, help="openai / litevlp: at most this many answer tokens (default 256 / 384)."),
     system_prompt: str = typer.Option("", help="openai: a system message sent before every request (default: "
                                                "none, as LLaRA and LiteVLP train)."),
     api_key: str = typer.Option(None, envvar="OPENAI_API_KEY", show_envvar=True,
@@ -216,7 +216,7 @@ def sweep_command(
     timeout: float = typer.Option(60.0, help="Seconds per request (openai: per try, then retried; "
                                              "module:callable: then that episode's policy error)."),
     retries: int = typer.Option(2, help=f"openai: retries of a failed request (at most {MAX_RETRIES})."),
-    max_tokens: int = typer.Option(None, help="openai: at most this many answer tokens (default 256)."),
+    max_tokens: int = typer.Option(None, help="openai / litevlp: at most this many answer tokens (default 256 / 384)."),
     system_prompt: str = typer.Option("", help="openai: a system message sent before every request (default: "
                                                "none, as LLaRA and LiteVLP train)."),
     api_key: str = typer.Option(None, envvar="OPENAI_API_KEY", show_envvar=True,

@@ -61,7 +61,7 @@ class EvalConfig:
     max_history: int = 4
     first_seed: int = EVAL_SEED
     version: str = GENERATOR_VERSION
-    max_tokens: int | None = None  # openai: the answer's token limit (None: the policy's own, 256)
+    max_tokens: int | None = None  # openai / litevlp: the answer's token limit (None: the policy's own)
     system_prompt: str = ""  # openai: a system message before every request ("" : none, as LLaRA trains)
 
     def __post_init__(self) -> None:

@@ -1,0 +1,95 @@
+"""Grounding supervision: obj_det boxes -> one class per image token, the auxiliary loss in training, and a
+checkpoint that keeps its head."""
+
+import json
+
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("transformers")
+
+from typer.testing import CliRunner
+
+from converters.convert import ConvertOptions, convert_dataset
+from litevlp_train.cli import app
+from litevlp_train.data import ChatEncoder, Collator, ConversationDataset, DataError, load_sets
+from litevlp_train.grounding import BACKGROUND, IGNORE, Box, BoxIndex, sample_targets, token_targets
+from litevlp_train.model import load_model
+from litevlp_train.train import parse, train
+
+
+def test_each_object_names_the_token_that_holds_its_centre():
+    base, block = Box("blue square", 0.30, 0.70, 0.30, 0.40), Box("red block", 0.33, 0.66, 0.08, 0.15)
+    far = Box("green heart", 0.95, 0.10, 0.08, 0.15)
+    got = token_targets([(base, 1), (block, 2), (far, 3)], grid=4)
+    assert got[2 * 4 + 1] == 2  # block and base share cell (row 2, col 1): the smaller box names it
+    assert got[0 * 4 + 3] == 3
+    assert sum(c != BACKGROUND for c in got) == 2 and len(got) == 16
+
+
+def test_the_index_reads_obj_det_answers_and_skips_prompt_assets():
+    answer = ("<scene><p>blue square</p> at <b>(0.344, 0.742), {0.305, 0.430}</b>.\n"
+              "<p>yellow paisley triangle</p> at <b>(0.930, 0.773), {0.090, 0.172}</b>.</scene>")
+    rows = [{"set": "obj_det", "episode": "e", "step": 0, "conversations": [{"from": "human", "value": "?"},
+                                                                          {"from": "gpt", "value": answer}]},
+            {"set": "obj_det", "episode": "e", "step": -1, "conversations": [{"from": "gpt", "value": answer}]},
+            {"set": "obj_loc", "episode": "e", "step": 1, "conversations": [{"from": "gpt", "value": answer}]}]
+    index = BoxIndex.from_rows(rows)
+    assert list(index.frames) == [("e", 0)]
+    assert index.names == ["blue square", "yellow paisley triangle"]
+    targets = sample_targets(index, "e", 0, ["prompt_asset", "current"], [1, 1], 16)
+    assert targets[:16] == [IGNORE] * 16  # the prompt asset is not the described frame
+    assert targets[16 + 2 * 4 + 1] == 1 and targets[16 + 3 * 4 + 3] == 2
+    assert sample_targets(index, "e", 5, ["current"], [1], 16) is None  # a frame nobody described
+
+
+@pytest.fixture(scope="module")
+def aux(small_dataset, tmp_path_factory):
+    root = tmp_path_factory.mktemp("grounding")
+    convert_dataset(small_dataset, root / "aux-b", ConvertOptions("aux-b"), workers=1)
+    convert_dataset(small_dataset, root / "d-inbc", ConvertOptions("d-inbc"), workers=1)
+    model = root / "model"
+    result = CliRunner().invoke(app, ["make-model", str(model), "--hidden", "32", "--layers", "1", "--heads", "2",
+                                      "--image-size", "56", "--vocab-from", str(root / "d-inbc")])
+    assert result.exit_code == 0, result.output
+    return root
+
+
+def test_training_with_grounding_logs_its_loss_and_saves_the_head(aux, tmp_path):
+    torch.set_num_threads(1)
+    out = tmp_path / "run"
+    argv = ["--model", str(aux / "model"), "--data", str(aux / "d-inbc"), str(aux / "aux-b"),
+            "--output_dir", str(out), "--moc", "False", "--freeze_vision", "False", "--max_steps", "3",
+            "--per_device_train_batch_size", "4", "--logging_steps", "1", "--save_steps", "100", "--use_cpu", "True",
+            "--sets", "d-inbc", "obj_loc", "--grounding_weight", "0.5"]
+    train(*parse(argv))
+    history = json.loads((out / "trainer_state.json").read_text())["log_history"]
+    assert any(h.get("grounding_loss", 0) > 0 for h in history)
+    config = json.loads((out / "config.json").read_text())
+    assert config["grounding_weight"] == 0.5 and config["grounding_classes"] == len(config["grounding_names"]) + 1
+    model = load_model(out)
+    assert model.grounding_head is not None and model.grounding_head.out_features == config["grounding_classes"]
+
+    # d-inbc's current frame is described by obj_det: its tokens carry targets through the collator
+    encoder = ChatEncoder.from_pretrained(aux / "model")
+    rows = load_sets([aux / "d-inbc", aux / "aux-b"])
+    index = BoxIndex.from_rows(rows)
+    view = ConversationDataset(rows.filter(lambda s: s == "d-inbc", input_columns="set"), encoder, index)
+    sample = view[0]
+    assert sample.grounding is not None and len(sample.grounding) == encoder.image_seq_length
+    batch = Collator(encoder.tokenizer.pad_token_id, encoder.context_id, 28, model_moc_off(), 4)([sample, view[1]])
+    assert batch["grounding_labels"].shape[0] == 2 * encoder.image_seq_length
+
+
+def model_moc_off():
+    from litevlp_train.moc import MOCConfig
+
+    return MOCConfig(False)
+
+
+def test_grounding_without_obj_det_rows_is_refused(aux, tmp_path):
+    argv = ["--model", str(aux / "model"), "--data", str(aux / "d-inbc"), "--output_dir", str(tmp_path / "r"),
+            "--max_steps", "1", "--use_cpu", "True", "--grounding_weight", "1"]
+    with pytest.raises(DataError, match="needs obj_det rows"):
+        train(*parse(argv))
+    assert not (tmp_path / "r" / "model.safetensors").exists()
