@@ -31,7 +31,7 @@ HELD_OUT_SEED = 100_000  # train-partition seeds far from the training blocks (0
 # Chosen by measurement on the 2-core CPU machine (the runs are in the closing note of the learning-loop issue).
 DEFAULTS = dict(
     preset="small", episodes_per_task=1000, sets="d-inbc,obj_loc", batch=32, lr=3e-3, warmup=0.03,
-    train_minutes=60.0, max_steps=4500, eval_every=1000, eval_episodes=20, loop_episodes=2,
+    train_minutes=60.0, max_steps=4500, grounding_weight=0.0, eval_every=1000, eval_episodes=20, loop_episodes=2,
 )
 
 
@@ -89,7 +89,8 @@ def curve(run: Path) -> list[dict]:
 def report(args, stages: Stages, work: Path) -> str:
     before, after = eval_figures(work / "eval-untrained"), eval_figures(work / "eval-trained")
     lines = [f"# Learning loop ({args.preset}, {args.episodes_per_task} episodes per task, sets {args.sets}, "
-             f"batch {args.batch}, lr {args.lr}, seed {args.seed}, device {args.device})", "",
+             f"batch {args.batch}, lr {args.lr}, grounding weight {args.grounding_weight}, seed {args.seed}, "
+             f"device {args.device})", "",
              f"Closed loop: L1, {args.eval_episodes} episodes per task, seeds {args.first_seed}.. "
              "(success %, Wilson 95 % interval; first answers that parse).", "",
              "| task | untrained | trained | 95 % CI | first answers parsed |", "|---|---|---|---|---|"]
@@ -143,6 +144,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--layers", type=int)
     p.add_argument("--heads", type=int)
     p.add_argument("--image-size", type=int)
+    p.add_argument("--grounding-weight", type=float, default=DEFAULTS["grounding_weight"],
+                   help="Weight of the image-token grounding loss (litevlp_train.grounding); 0: off.")
     p.add_argument("--batch", type=int, default=DEFAULTS["batch"])
     p.add_argument("--lr", type=float, default=DEFAULTS["lr"])
     p.add_argument("--warmup", type=float, default=DEFAULTS["warmup"])
@@ -180,7 +183,7 @@ def main(argv: list[str] | None = None) -> None:
     stages.run("convert", vimagen + ["convert", str(work / "held-out-episodes"), "--format", "d-inbc", "--out",
                                      str(work / "held-out"), "--workers", "1"])
     data = [work / "d-inbc"]
-    if aux:
+    if aux or args.grounding_weight:  # the grounding targets come from aux-b's obj_det boxes
         stages.run("convert", vimagen + ["convert", str(work / "episodes"), "--format", "aux-b", "--out",
                                          str(work / "aux-b"), "--workers", str(args.workers)])
         data.append(work / "aux-b")
@@ -201,7 +204,8 @@ def main(argv: list[str] | None = None) -> None:
                        str(run), "--no-moc", "--sets", *sets, "--freeze_vision", "False",
                        "--max_steps", str(args.max_steps), "--time_budget_minutes", str(args.train_minutes),
                        "--per_device_train_batch_size", str(args.batch), "--learning_rate", str(args.lr),
-                       "--warmup_steps", str(args.warmup), "--weight_decay", "0.01", "--logging_steps", "50",
+                       "--warmup_steps", str(args.warmup), "--weight_decay", "0.01",
+                       "--grounding_weight", str(args.grounding_weight), "--logging_steps", "50",
                        "--save_steps", "500", "--save_total_limit", "2", "--seed", str(args.seed),
                        "--eval_every", str(args.eval_every), "--held_out", str(work / "held-out"),
                        "--eval_tasks", args.tasks, "--eval_episodes", str(args.loop_episodes),
