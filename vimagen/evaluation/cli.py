@@ -11,6 +11,8 @@ FORMAT_HELP = ("Request format: d-inbc, inbc, litevlp-s, litevlp-m (default: wha
                "trained on, else d-inbc).")
 FORCE_HELP = "Evaluate with a --format / --image-order / --max-history other than the checkpoint was trained on."
 MAX_RETRIES = 10  # openai_chat.MAX_RETRIES (not imported here: `--help` stays fast)
+BACKEND_HELP = "local (worker processes) or ray (Ray tasks, one unit of seeds each; the ray extra)."
+RAY_ADDRESS_HELP = "Ray cluster to run on, host:port or ray://host:port (default: start a local Ray)."
 POLICY_HELP = ("oracle, detector-oracle, openai:URL (an OpenAI-compatible server, with --model), "
                "litevlp:CHECKPOINT, or package.module:callable (your own `fn(request) -> str`).")
 
@@ -105,18 +107,18 @@ class _Progress:
             self.progress.stop()
 
 
-def _run(out: Path, config, workers: int, options: dict, label: str):
+def _run(out: Path, config, workers: int, options: dict, label: str, backend: str, ray_address: str | None):
     from vimagen.evaluation.policies import PolicyError, PolicyUnreachable
-    from vimagen.evaluation.run import EvalError, WorkerDied, run_eval
+    from vimagen.evaluation.run import EvalError, RunFailed, run_eval
 
     display = _Progress(label)
     try:
         try:
             return run_eval(out, config, workers=max(1, workers), policy_options=options, on_start=display.start,
-                            on_episode=display.episode)
+                            on_episode=display.episode, backend=backend, ray_address=ray_address)
         finally:
             display.stop()
-    except (PolicyUnreachable, WorkerDied) as err:
+    except (PolicyUnreachable, RunFailed) as err:
         _fail(str(err), code=1)
     except (EvalError, PolicyError, ValueError) as err:
         _fail(str(err))
@@ -148,7 +150,10 @@ def eval_command(
     max_history: int = typer.Option(None, help="litevlp-m: at most this many earlier observations (default: as "
                                                "trained, else 4)."),
     force_format: bool = typer.Option(False, "--force-format", help=FORCE_HELP),
-    workers: int = typer.Option(min(2, os.cpu_count() or 1), help="Processes, each with its own policy and world."),
+    workers: int = typer.Option(min(2, os.cpu_count() or 1), help="Processes, each with its own policy and world; "
+                                "with --backend ray, the CPUs of the local Ray it starts."),
+    backend: str = typer.Option("local", help=BACKEND_HELP),
+    ray_address: str = typer.Option(None, help=RAY_ADDRESS_HELP),
     seed: int = typer.Option(0, help="Seed handed to the policy factory (for policies that sample)."),
     timeout: float = typer.Option(60.0, help="Seconds per request (openai: per try, then retried; "
                                              "module:callable: then that episode's policy error)."),
@@ -165,6 +170,7 @@ def eval_command(
     from vimagen.evaluation.policies import PolicyError
     from vimagen.evaluation.run import EvalConfig, EvalError
     from vimagen.evaluation.summary import summarise, table
+    from vimagen.generation.backends import check_backend
 
     request = _request_options(policy, format, image_order, max_history, force_format)
     try:
@@ -175,9 +181,10 @@ def eval_command(
                             max_tokens=max_tokens, system_prompt=system_prompt)
         options = _policy_options(model, seed, timeout, retries, api_key)
         workers = check_workers(workers)
-    except (EvalError, NoiseError, PolicyError, UsageError) as err:
+        check_backend(backend, workers, ray_address)
+    except (EvalError, NoiseError, PolicyError, UsageError, ValueError) as err:
         _fail(str(err))
-    run = _run(out, config, workers, options, "eval")
+    run = _run(out, config, workers, options, "eval", backend, ray_address)
     summary = summarise(run.rows, config)
     console.print(table(summary))
     budget = sum(len(r.budget_spent) for r in summary.results)
@@ -211,7 +218,10 @@ def sweep_command(
     model: str = typer.Option(None, help="openai: the served model's name (default: the server's first)."),
     max_steps: int = typer.Option(8, help="At most this many actions per episode (LLaRA: 8)."),
     on_parse_error: str = typer.Option("fail", help="fail or random (LLaRA's random action)."),
-    workers: int = typer.Option(min(2, os.cpu_count() or 1), help="Processes, each with its own policy and world."),
+    workers: int = typer.Option(min(2, os.cpu_count() or 1), help="Processes, each with its own policy and world; "
+                                "with --backend ray, the CPUs of the local Ray it starts."),
+    backend: str = typer.Option("local", help=BACKEND_HELP),
+    ray_address: str = typer.Option(None, help=RAY_ADDRESS_HELP),
     seed: int = typer.Option(0, help="Seed handed to the policy factory (for policies that sample)."),
     timeout: float = typer.Option(60.0, help="Seconds per request (openai: per try, then retried; "
                                              "module:callable: then that episode's policy error)."),
@@ -227,8 +237,9 @@ def sweep_command(
     from detectors import NoiseError, parse_noise
     from vimagen.cliutil import UsageError, check_workers, console
     from vimagen.evaluation.policies import PolicyError, PolicyUnreachable
-    from vimagen.evaluation.run import EvalConfig, EvalError, WorkerDied
+    from vimagen.evaluation.run import EvalConfig, EvalError, RunFailed
     from vimagen.evaluation.sweep import parse_levels, run_sweep
+    from vimagen.generation.backends import check_backend
 
     request = _request_options(policy, format, None, None, force_format)
     try:
@@ -240,7 +251,8 @@ def sweep_command(
                           system_prompt=system_prompt)
         options = _policy_options(model, seed, timeout, retries, api_key)
         workers = check_workers(workers)
-    except (EvalError, NoiseError, PolicyError, UsageError) as err:
+        check_backend(backend, workers, ray_address)
+    except (EvalError, NoiseError, PolicyError, UsageError, ValueError) as err:
         _fail(str(err))
 
     current: list[_Progress] = []  # one live display at a time: each cell stops the one before
@@ -261,10 +273,11 @@ def sweep_command(
 
     try:
         try:
-            result = run_sweep(out, base, noise_kind, grid, workers, options, on_cell=cell)
+            result = run_sweep(out, base, noise_kind, grid, workers, options, on_cell=cell, backend=backend,
+                               ray_address=ray_address)
         finally:
             stop()
-    except (PolicyUnreachable, WorkerDied) as err:
+    except (PolicyUnreachable, RunFailed) as err:
         _fail(str(err), code=1)
     except (EvalError, PolicyError, NoiseError, ValueError) as err:
         _fail(str(err))

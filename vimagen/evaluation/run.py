@@ -5,7 +5,8 @@ partition's task list, at most 8 steps. The output directory holds `eval.json` (
 shard is there), the shards, and `summary.json` / `summary.md`. A shard is complete or absent, so the same command
 again runs only the missing units (eval.json records each shard's size and SHA-256: a shard that no longer matches
 is evaluated again); other options are refused. Each worker builds its own policy from the spec
-(one model per worker) and its own PyBullet world. A worker whose first requests all fail to reach the policy's
+(one model per worker) and its own PyBullet world. The units run here, on local worker processes, or as Ray tasks
+(one unit of seeds each, through generate's `ray_map`); all three give the same records. A worker whose first requests all fail to reach the policy's
 server (`ServerWatch`) stops the run with one line instead of recording a table of zeros.
 """
 from __future__ import annotations
@@ -19,6 +20,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import closing, nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -186,7 +188,11 @@ class UnitDone:
 _WORKER: dict = {}
 
 
-class WorkerDied(EvalError):
+class RunFailed(EvalError):
+    """The run could not go on (a worker died, Ray could not start or a Ray task failed): finished shards are kept."""
+
+
+class WorkerDied(RunFailed):
     """A worker process ended without finishing its unit (the policy called os._exit, the simulator crashed)."""
 
 
@@ -259,24 +265,37 @@ def _stop(pool: ProcessPoolExecutor, out: Path) -> None:
 
 
 def _worker_policy(spec: str, policy_options: dict):
-    if "policy" not in _WORKER:
-        _WORKER["watch"] = ServerWatch()
+    """This process's world and policy, built on its first unit and kept for the next ones (a Ray worker may serve
+    several evaluations of one session: another policy replaces the one it had)."""
+    key = (spec, repr(sorted(policy_options.items())))
+    if _WORKER.get("key") != key:
         from multiprocessing import util
 
         from vimagen.evaluation.policies import load_policy
         from vimagen.sim.world import World
 
-        _WORKER["world"] = World()
+        if "policy" in _WORKER:
+            _WORKER.pop("finalize")()  # the policy before: its model or client goes
+        _WORKER["watch"] = ServerWatch()
+        _WORKER.setdefault("world", None) or _WORKER.update(world=World())
         _WORKER["policy"] = load_policy(spec, **policy_options)
+        _WORKER["key"] = key
         close = getattr(_WORKER["policy"], "close", None)
-        if close is not None:
-            util.Finalize(None, close, exitpriority=10)
+        _WORKER["finalize"] = util.Finalize(None, close or (lambda: None), exitpriority=10)
     return _WORKER["world"], _WORKER["policy"]
 
 
 def run_unit(unit: EvalUnit, out_dir: Path, config: EvalConfig, world, policy,
              watch: ServerWatch | None = None, on_episode: Callable[[bool], None] | None = None) -> UnitDone:
     """Evaluate one unit's seeds into its shard (none when `watch` stops the run: the shard is left absent)."""
+    from vimagen.generation.generate import drive
+
+    return drive(iter_unit(unit, out_dir, config, world, policy, watch), on_episode)
+
+
+def iter_unit(unit: EvalUnit, out_dir: Path, config: EvalConfig, world, policy,
+              watch: ServerWatch | None = None):
+    """run_unit as a generator: yields each episode's success as it finishes, returns the UnitDone."""
     options, record_config = config.options(), {**config.to_dict(), "noise": config.noise_spec().text()}
     t0, spent, successes, steps = time.perf_counter(), 0.0, 0, 0
     with EvalShardWriter(out_dir / unit.shard_name, record_config) as shard:
@@ -285,12 +304,58 @@ def run_unit(unit: EvalUnit, out_dir: Path, config: EvalConfig, world, policy,
             if watch is not None:
                 watch.see(result)
             shard.write(result)
-            if on_episode is not None:
-                on_episode(bool(result.success))
+            yield bool(result.success)
             spent += result.policy_seconds
             successes += result.success
             steps += len(result.steps)
     return UnitDone(unit, len(unit.seeds), successes, time.perf_counter() - t0, spent, steps)
+
+
+def _ray_unit(unit: EvalUnit, config: EvalConfig, policy_options: dict):
+    """One unit as a Ray task (a generator: each episode's success, then (UnitDone, the shard's bytes)). The shard
+    is written in a local temporary directory and its bytes go back to the driver, which writes it into the output
+    (the output is on the driver's machine whatever the cluster's disks)."""
+    import tempfile
+
+    world, policy = _worker_policy(config.policy, policy_options)
+    with tempfile.TemporaryDirectory(prefix="vimagen-eval-") as tmp:
+        result = yield from iter_unit(unit, Path(tmp), config, world, policy, _WORKER["watch"])
+        return result, (Path(tmp) / unit.shard_name).read_bytes()
+
+
+def backend_session(backend: str, address: str | None, workers: int):
+    """The block's Ray (`backend` "ray": the cluster at `address` or a local Ray of `workers` CPUs; one for all of a
+    sweep's cells), nothing for "local". Raises RunFailed when Ray cannot start or join."""
+    if backend != "ray":
+        return nullcontext()
+    from vimagen.generation.backends import ray_session
+
+    return ray_session(address, workers, error=RunFailed)
+
+
+def _run_ray(todo: list[EvalUnit], out: Path, config: EvalConfig, workers: int, address: str | None,
+             policy_options: dict, done: Callable[[UnitDone], None],
+             on_episode: Callable[[bool], None] | None) -> None:
+    """The units as Ray tasks, one unit of seeds each (generate's `ray_map`); each finished shard is written into
+    `out` by this process as it comes back; on any stop the tasks still running are cancelled."""
+    from vimagen.evaluation.policies import PolicyError
+    from vimagen.generation.backends import TaskDone, TaskFailed, ray_map, write_bytes_atomic
+
+    with backend_session("ray", address, workers), \
+            closing(ray_map(_ray_unit, todo, config, policy_options)) as events:
+        try:
+            for event in events:
+                if isinstance(event, TaskDone):
+                    result, data = event.value
+                    write_bytes_atomic(out / event.item.shard_name, data)
+                    done(result)
+                elif on_episode is not None:
+                    on_episode(event)
+        except TaskFailed as err:
+            if isinstance(err.cause, (EvalError, PolicyError)):
+                raise err.cause from None
+            raise RunFailed(f"the ray task for {err.item.shard_name} failed ({err}); finished shards are kept in "
+                            f"{out}: fix the cause and run the same command again to resume") from None
 
 
 def _pool_unit(args) -> UnitDone:
@@ -379,12 +444,15 @@ class EvalRun:
 def run_eval(out: str | Path, config: EvalConfig, workers: int = 1, policy_options: dict | None = None,
              on_start: Callable[[int, int], None] | None = None,
              on_unit: Callable[[UnitDone], None] | None = None, unit_size: int = UNIT_SIZE,
-             on_episode: Callable[[bool], None] | None = None) -> EvalRun:
+             on_episode: Callable[[bool], None] | None = None, backend: str = "local",
+             ray_address: str | None = None) -> EvalRun:
     """Evaluate (or finish evaluating) `config` into `out`; write summary.json and summary.md; return the rows.
 
     `policy_options` go to the policy factory (model, seed, timeout, retries, ...); `on_episode(success)` is called
-    for every episode as it finishes, `on_unit` for every shard. Raises EvalError for unusable
-    input or output, PolicyError when the policy cannot be built."""
+    for every episode as it finishes, `on_unit` for every shard. `backend` "local" runs the units here or on
+    `workers` processes, "ray" as Ray tasks (on `ray_address`, else a local Ray of `workers` CPUs); the records are
+    the same. Raises EvalError for unusable input or output (RunFailed when the run cannot go on), PolicyError when
+    the policy cannot be built."""
     from vimagen.evaluation.summary import summarise, write_summary
     from vimagen.generation.generate import locked
 
@@ -398,7 +466,7 @@ def run_eval(out: str | Path, config: EvalConfig, workers: int = 1, policy_optio
 
     policy = None
     check_policy(config.policy, **policy_options)  # before any output: a bad policy leaves nothing
-    if workers <= 1:
+    if workers <= 1 and backend == "local":
         policy = load_policy(config.policy, **policy_options)
     if out.exists() and not out.is_dir():
         raise EvalError(f"--out {out} is a file; give a directory")
@@ -421,7 +489,9 @@ def run_eval(out: str | Path, config: EvalConfig, workers: int = 1, policy_optio
             if on_unit is not None:
                 on_unit(result)
 
-        if todo and (workers <= 1 or len(todo) == 1):
+        if todo and backend == "ray":
+            _run_ray(todo, out, config, workers, ray_address, policy_options, done, on_episode)
+        elif todo and (workers <= 1 or len(todo) == 1):
             from vimagen.sim.world import World
 
             policy = policy or load_policy(config.policy, **policy_options)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from detectors import check_level
 from detectors.noise import check_kind
-from vimagen.evaluation.run import EvalConfig, EvalError, EvalRun, run_eval
+from vimagen.evaluation.run import EvalConfig, EvalError, EvalRun, backend_session, run_eval
 from vimagen.evaluation.summary import Summary, summarise, wilson
 from vimagen.recorder import write_json_atomic
 
@@ -113,8 +113,10 @@ def check_sweep_output(out: Path, meta: dict) -> None:
 
 def run_sweep(out: str | Path, base: EvalConfig, kind: str, levels: tuple[float, ...], workers: int = 1,
               policy_options: dict | None = None,
-              on_cell: Callable[[float], Callable] | None = None) -> SweepResult:
-    """Run (or finish) every level of the sweep into `out` and write sweep.csv, sweep.md and sweep.png."""
+              on_cell: Callable[[float], Callable] | None = None, backend: str = "local",
+              ray_address: str | None = None) -> SweepResult:
+    """Run (or finish) every level of the sweep into `out` and write sweep.csv, sweep.md and sweep.png. With
+    `backend` "ray" one Ray (at `ray_address`, else a local one of `workers` CPUs) runs every cell's units."""
     out = Path(out)
     check_kind(kind)
     if any(k == kind for k, _ in base.noise_spec().levels):
@@ -127,12 +129,14 @@ def run_sweep(out: str | Path, base: EvalConfig, kind: str, levels: tuple[float,
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / SWEEP_META, meta)
     summaries, runs = {}, {}
-    for level in levels:
-        config = cell_config(base, kind, level)
-        hooks = on_cell(level) if on_cell is not None else {}
-        run = run_eval(cell_dir(out, kind, level), config, workers, policy_options, **hooks)
-        runs[level] = run
-        summaries[level] = summarise(run.rows, config)
+    with backend_session(backend, ray_address, workers):
+        for level in levels:
+            config = cell_config(base, kind, level)
+            hooks = on_cell(level) if on_cell is not None else {}
+            run = run_eval(cell_dir(out, kind, level), config, workers, policy_options, **hooks, backend=backend,
+                           ray_address=ray_address)
+            runs[level] = run
+            summaries[level] = summarise(run.rows, config)
     result = SweepResult(kind, levels, summaries, runs)
     write_tables(out, result)
     plot(out / "sweep.png", result)

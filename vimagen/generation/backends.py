@@ -6,7 +6,8 @@ Each backend's `run(units, out_dir, config)` is a generator yielding `EpisodeDon
 Local workers are spawned processes (workers.py), each with its own PyBullet World.
 
 Ray tasks write their shard into a local temporary directory and return its bytes, which the driver writes into
-`out_dir`: the output lands on the driver's machine whatever the cluster's file systems.
+`out_dir`: the output lands on the driver's machine whatever the cluster's file systems. `ray_session`, `ray_map`
+and `check_backend` are what the evaluation (`vimagen eval`, `vimagen sweep`) runs its units on as well.
 """
 from __future__ import annotations
 
@@ -15,12 +16,14 @@ import os
 import queue
 import socket
 import tempfile
+from collections.abc import Callable
+from contextlib import closing, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
 from vimagen.generation import workers
-from vimagen.generation.generate import EpisodeDone, GenerationError, UnitResult, WorkUnit, drive, iter_unit
+from vimagen.generation.generate import EpisodeDone, GenerationError, UnitResult, WorkUnit, iter_unit
 from vimagen.recorder import GenerationConfig, temp_name
 from vimagen.sim.world import World
 
@@ -130,6 +133,91 @@ def import_ray():
     return ray
 
 
+@contextmanager
+def ray_session(address: str | None = None, workers: int | None = None, error: type[Exception] | None = None):
+    """Ray for the block: the cluster at `address`, or a local Ray of `workers` CPUs started for it and stopped
+    after it. A Ray already initialised in this process (a sweep's, a caller's) is used as it is and left running.
+    Raises `error` (GenerationError by default) in one line when Ray cannot start or join."""
+    ray = import_ray()
+    started = not ray.is_initialized()
+    if started:
+        try:
+            if address:
+                ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
+            else:
+                ray.init(num_cpus=workers or default_workers(), include_dashboard=False, log_to_driver=False,
+                         logging_level=logging.WARNING)
+        except (ConnectionError, RuntimeError, TimeoutError) as err:
+            where = f"the Ray cluster at {address}" if address else "a local Ray"
+            raise (error or GenerationError)(f"cannot start on {where}: {str(err).splitlines()[0]}") from None
+    try:
+        yield ray
+    finally:
+        if started:
+            ray.shutdown()
+
+
+@dataclass(frozen=True)
+class TaskDone:
+    """A Ray task of `ray_map` finished: its item and what the function returned."""
+
+    item: Any
+    value: Any
+
+
+class TaskFailed(Exception):
+    """A Ray task of `ray_map` raised: its item and the worker's own exception."""
+
+    def __init__(self, item, cause: BaseException):
+        super().__init__(f"{type(cause).__name__}: {str(cause).splitlines()[0] if str(cause) else ''}")
+        self.item, self.cause = item, cause
+
+
+@dataclass(frozen=True)
+class _Returned:
+    value: Any
+
+
+def _streamed(fn: Callable, item, *args) -> Iterator:
+    """The Ray task of `ray_map`: what `fn` yields, then what it returns."""
+    value = yield from fn(item, *args)
+    yield _Returned(value)
+
+
+def ray_map(fn: Callable, items: list, *args) -> Iterator:
+    """`fn(item, *args)`, a generator such as iter_unit, as one Ray task (one CPU) per item, in an initialised Ray
+    (`ray_session`).
+
+    Yields what the tasks yield as it comes (Ray's streaming generator tasks: no queue actor to start) and a
+    `TaskDone` with what `fn` returned as each task finishes. A task that raises stops the map with TaskFailed;
+    closing the generator (or any stop) cancels the tasks still running."""
+    import ray
+
+    task = ray.remote(num_cpus=1, max_retries=2)(_streamed)
+    running = {task.remote(fn, item, *args): item for item in items}
+    try:
+        while running:
+            ready, _ = ray.wait(list(running), num_returns=1, timeout=0.25)
+            for stream in ready:
+                item = running[stream]
+                try:
+                    event = ray.get(next(stream))
+                except StopIteration:  # cannot come before _Returned; a stream that ends is done all the same
+                    running.pop(stream)
+                    continue
+                except Exception as err:  # RayTaskError wraps the worker's exception
+                    running.pop(stream)
+                    raise TaskFailed(item, getattr(err, "cause", None) or err) from None
+                if isinstance(event, _Returned):
+                    running.pop(stream)
+                    yield TaskDone(item, event.value)
+                else:
+                    yield event
+    finally:
+        for stream in running:
+            ray.cancel(stream, force=True)
+
+
 class RayBackend:
     """Every unit a Ray task (one CPU each) on the cluster at `address`, or on a local Ray of `workers` CPUs
     started for the run (and stopped after it). A Ray already initialised in this process is used as it is."""
@@ -139,60 +227,29 @@ class RayBackend:
         self.workers = workers or default_workers()
 
     def run(self, units: list[WorkUnit], out_dir: Path, config: GenerationConfig) -> Iterator:
-        ray = import_ray()
-        from ray.util.queue import Queue
-
-        started = not ray.is_initialized()
-        if started:
+        with ray_session(self.address, self.workers), closing(ray_map(_ray_unit, units, config)) as events:
             try:
-                if self.address:
-                    ray.init(address=self.address, log_to_driver=False, logging_level=logging.WARNING)
-                else:
-                    ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False,
-                             logging_level=logging.WARNING)
-            except (ConnectionError, RuntimeError, TimeoutError) as err:
-                where = f"the Ray cluster at {self.address}" if self.address else "a local Ray"
-                raise GenerationError(f"cannot start on {where}: {str(err).splitlines()[0]}") from None
-        progress = Queue(actor_options={"num_cpus": 0})
-        task = ray.remote(num_cpus=1, max_retries=2)(_ray_unit)
-        refs = {task.remote(u, config, progress): u for u in units}
-        try:
-            while refs:
-                ready, _ = ray.wait(list(refs), num_returns=1, timeout=0.25)
-                yield from _drain(progress)
-                for ref in ready:
-                    unit = refs.pop(ref)
-                    try:
-                        result, data = ray.get(ref)
-                    except Exception as err:  # RayTaskError wraps the worker's exception
-                        cause = getattr(err, "cause", None) or err
-                        raise GenerationError(f"ray task for {unit.shard_name} failed: "
-                                              f"{type(cause).__name__}: {str(cause).splitlines()[0]}") from None
-                    write_bytes_atomic(Path(out_dir) / unit.shard_name, data)
-                    yield from _drain(progress)
-                    yield result
-        finally:
-            for ref in refs:
-                ray.cancel(ref, force=True)
-            progress.shutdown(force=True)
-            if started:
-                ray.shutdown()
-
-
-def _drain(progress) -> Iterator[EpisodeDone]:
-    while not progress.empty():
-        yield from progress.get_nowait_batch(progress.qsize())
+                for event in events:
+                    if isinstance(event, TaskDone):
+                        result, data = event.value
+                        write_bytes_atomic(Path(out_dir) / event.item.shard_name, data)
+                        yield result
+                    else:
+                        yield event
+            except TaskFailed as err:
+                raise GenerationError(f"ray task for {err.item.shard_name} failed: {err}") from None
 
 
 _RAY_WORLD: World | None = None  # one per Ray worker process, kept across its tasks
 
 
-def _ray_unit(unit: WorkUnit, config: GenerationConfig, progress) -> tuple[UnitResult, bytes]:
+def _ray_unit(unit: WorkUnit, config: GenerationConfig) -> Iterator:
+    """One unit as a Ray task: its events, then (UnitResult, the shard's bytes)."""
     global _RAY_WORLD
     if _RAY_WORLD is None:
         _RAY_WORLD = World()
     with tempfile.TemporaryDirectory(prefix="vimagen-ray-") as tmp:
-        result = drive(iter_unit(unit, Path(tmp), config, _RAY_WORLD), progress.put_nowait)
+        result = yield from iter_unit(unit, Path(tmp), config, _RAY_WORLD)
         return result, (Path(tmp) / unit.shard_name).read_bytes()
 
 
@@ -243,7 +300,9 @@ def check_ray_address(address: str | None, timeout: float = RAY_CONNECT_SECONDS)
         raise ValueError(f"--ray-address {address}: not a Ray cluster that can be joined ({why}); {fix}")
 
 
-def make_backend(name: str, workers: int | None = None, ray_address: str | None = None):
+def check_backend(name: str, workers: int | None = None, ray_address: str | None = None) -> None:
+    """The checks of --backend, --workers and --ray-address that every command running on a backend makes before
+    it writes anything (Ray installed, its address answering). Raises ValueError in one line."""
     if name not in BACKENDS:
         raise ValueError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
     if ray_address and name != "ray":
@@ -253,5 +312,10 @@ def make_backend(name: str, workers: int | None = None, ray_address: str | None 
     if name == "ray":
         import_ray()
         check_ray_address(ray_address)
+
+
+def make_backend(name: str, workers: int | None = None, ray_address: str | None = None):
+    check_backend(name, workers, ray_address)
+    if name == "ray":
         return RayBackend(ray_address, workers)
     return LocalBackend(workers)
