@@ -23,7 +23,9 @@ from vimagen import GENERATOR_VERSION
 from vimagen.records import Action, Episode, ObjectInfo, Observation, Pose, PromptAsset
 from vimagen.sim.effectors import END_EFFECTORS
 
-PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 3]
+# No PNG row filter: the frames are flat-shaded renders, which deflate compresses better unfiltered, and libpng's
+# adaptive choice among its five filters was most of the encoding time (issue 17: about 2x faster, 17 % smaller).
+PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 3, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE]
 SHARD_PATTERN = "{task}-{partition}-{unit:05d}.parquet"
 
 
