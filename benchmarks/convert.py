@@ -1,6 +1,7 @@
 """Conversion speed and memory, and the round trip (answers parsed back and replayed in the simulator).
 
     python benchmarks/convert.py [--dataset DIR | --n 400] [--format d-inbc] [--workers 2] [--roundtrip]
+    python benchmarks/convert.py --n 650 --start-methods [--repeats 3]
 
 Speed: runs `vimagen convert` as a child process on the dataset (generating one with `vimagen generate --tasks
 all --n N` first when none is given), measures its wall time and the peak resident memory of its whole process
@@ -13,6 +14,10 @@ Round trip (--roundtrip): every episode is replayed twice with `run_episode`, on
 rounding: pixels truncated, three decimals, whole degrees). Failures of the second replay in which a parsed
 pick point lands on another body than the recorded one are counted apart: the oracle picked at the very edge
 of the object, so a pixel of rounding loses the grip.
+
+Start methods (--start-methods): the whole conversion, start-up included, with the pool's workers forked,
+spawned, and forked from the preloaded forkserver (what `vimagen convert` uses), in turn; medians and their ratio
+to the forked pool.
 """
 
 from __future__ import annotations
@@ -68,8 +73,12 @@ def run_measured(cmd: list[str]) -> tuple[float, int]:
     return seconds, peak
 
 
-def vimagen(*args: str) -> list[str]:
-    return [sys.executable, "-c", "from vimagen.cli import app; app()", *args]
+def vimagen(*args: str, start_method: str | None = None) -> list[str]:
+    if start_method is None:
+        return [sys.executable, "-c", "from vimagen.cli import app; app()", *args]
+    # the pool's start method of converters.convert, set in the child before the command runs
+    code = "import sys, converters.convert as c; c.START_METHOD = sys.argv.pop(1); from vimagen.cli import app; app()"
+    return [sys.executable, "-c", code, start_method, *args]
 
 
 def ensure_dataset(args) -> Path:
@@ -86,7 +95,7 @@ def ensure_dataset(args) -> Path:
     return path
 
 
-def convert_once(dataset: Path, args) -> tuple[Path, dict, float, int]:
+def convert_once(dataset: Path, args, start_method: str | None = None) -> tuple[Path, dict, float, int]:
     out = Path(tempfile.mkdtemp(prefix="bench-convert-")) / args.format
     seconds, peak = run_measured(
         vimagen(
@@ -98,9 +107,32 @@ def convert_once(dataset: Path, args) -> tuple[Path, dict, float, int]:
             str(out),
             "--workers",
             str(args.workers),
+            start_method=start_method,
         )
     )
     return out, json.loads((out / "meta.json").read_text()), seconds, peak
+
+
+def start_methods(dataset: Path, args) -> None:
+    """The whole conversion (start-up included) with the pool's workers forked, spawned, and forked from the
+    forkserver (the default), `--repeats` times in turn; medians and their ratio to the forked pool."""
+    import shutil
+    import statistics
+
+    methods = ("fork", "spawn", "forkserver")
+    times: dict[str, list[float]] = {m: [] for m in methods}
+    for _ in range(args.repeats):
+        for method in methods:
+            out, meta, seconds, _ = convert_once(dataset, args, method)
+            times[method].append(seconds)
+            shutil.rmtree(out.parent, ignore_errors=True)
+    fork = statistics.median(times["fork"])
+    print(f"{meta['episodes']} episodes, format {args.format}, {args.workers} workers, median of {args.repeats} "
+          "runs each (start-up included):")
+    for method in methods:
+        median = statistics.median(times[method])
+        print(f"  {method:10s} {median:6.2f} s  {median / fork:5.2f}x the forked pool  "
+              f"(runs: {', '.join(f'{t:.2f}' for t in times[method])})")
 
 
 def speed(dataset: Path, args) -> Path:
@@ -176,8 +208,14 @@ def main() -> None:
     ap.add_argument("--format", default="d-inbc")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--roundtrip", action="store_true", help="also replay parsed answers (d-inbc)")
+    ap.add_argument("--start-methods", action="store_true",
+                    help="compare the pool's start methods (fork, spawn, forkserver) instead of the speed report")
+    ap.add_argument("--repeats", type=int, default=3, help="--start-methods: runs of each")
     args = ap.parse_args()
     dataset = ensure_dataset(args)
+    if args.start_methods:
+        start_methods(dataset, args)
+        return
     converted = speed(dataset, args)
     if args.roundtrip:
         if args.format != "d-inbc":

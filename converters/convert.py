@@ -179,15 +179,36 @@ def _convert_unit(args) -> tuple[str, dict[str, int]]:
     return shard.name, convert_shard(shard, out, options)
 
 
+# Pool workers are forked from a forkserver that imported the converters once (issue 17), so start-up does not
+# grow with the workers as it did when each spawned worker imported them itself; a plain fork of the caller would
+# copy its threads, locks and signal handlers. Without a forkserver (not POSIX) they are spawned.
+START_METHOD = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+PRELOAD = ["converters.convert"]
+
+
+def _pool_context():
+    context = multiprocessing.get_context(START_METHOD)
+    if START_METHOD == "forkserver":
+        context.set_forkserver_preload(PRELOAD)
+    return context
+
+
 def _worker_init(parent: int) -> None:
     """Pool workers die with the parent, so a killed convert leaves no worker writing into its output; they leave
-    SIGINT to the parent (spawned, they take SIGTERM's default action: the pool terminates them so)."""
+    SIGINT to the parent (spawned, they take SIGTERM's default action: the pool terminates them so). A worker of
+    the forkserver dies with the forkserver, which leaves as soon as `parent` is gone (its pipe from the parent
+    closes); one started after `parent` died leaves at once."""
     import signal
 
     from vimagen.generation.workers import _die_with_parent
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent(parent)
+    _die_with_parent(os.getppid())  # the process that forked this one: `parent`, or the forkserver
+    if os.getppid() != parent:
+        try:
+            os.kill(parent, 0)
+        except ProcessLookupError:
+            os._exit(1)
 
 
 def read_meta(path: Path) -> dict | None:
@@ -401,8 +422,7 @@ def _convert_into(out: Path, source: Source, options: ConvertOptions, meta: dict
     if workers <= 1 or len(todo) <= 1:
         done(map(_convert_unit, todo))
     else:
-        context = multiprocessing.get_context("spawn")  # a fork would copy the caller's threads, locks and handlers
-        with context.Pool(min(workers, len(todo)), _worker_init, (os.getpid(),)) as pool:
+        with _pool_context().Pool(min(workers, len(todo)), _worker_init, (os.getpid(),)) as pool:
             done(pool.imap_unordered(_convert_unit, todo))
     meta.update(count_samples([out / n for n in names]))
     meta.update(
