@@ -7,7 +7,8 @@ For each task: every episode's wall seconds (scene, requests built by the conver
 the evaluation record's row with its PNGs; the Parquet write is left out as it is done in bulk), less the seconds
 spent inside the policy (for the oracle policies that includes the oracle's planning the loop does for them), divided by the episode's steps; the median over the task's episodes, divided by the render
 unit (the median seconds of one 256x128 TinyRenderer frame), which is measured in this same run by the shared
-script. Prints a table and the median over all evaluated episodes (target: <= 10 render units per step).
+script before the first task and after each (a task is divided by the units beside it). Prints a table and the
+median over all evaluated episodes (target: <= 4 render units per step).
 """
 from __future__ import annotations
 
@@ -58,18 +59,19 @@ def main() -> None:
                 ok += result.success
                 steps += len(result.steps)
                 policy_s += result.policy_seconds
-            per_step += costs
-            rows.append((task, partition, statistics.median(costs), ok, steps, policy_s))
-    units.append(render_unit(args.render_unit))
+            units.append(render_unit(args.render_unit))  # a task's ratio uses the units measured beside it
+            beside = (units[-2] + units[-1]) / 2
+            per_step += [c / beside for c in costs]
+            rows.append((task, partition, statistics.median(costs), ok, steps, policy_s, beside))
     unit = statistics.median(units)
-    print(f"render unit: {unit * 1000:.2f} ms (median of {units})")
+    print(f"render unit: {unit * 1000:.2f} ms (median of {len(units)}, before the first task and after each)")
     print(f"{'task':28s} {'part':4s} {'s/step':>8s} {'RU/step':>8s} {'success':>8s} {'steps':>6s} {'policy s':>9s}")
-    for task, partition, sec, ok, steps, policy_s in rows:
-        print(f"{task:28s} {partition:4s} {sec:8.4f} {sec / unit:8.1f} {ok:3d}/{args.episodes:<4d} {steps:6d} "
+    for task, partition, sec, ok, steps, policy_s, beside in rows:
+        print(f"{task:28s} {partition:4s} {sec:8.4f} {sec / beside:8.1f} {ok:3d}/{args.episodes:<4d} {steps:6d} "
               f"{policy_s:9.4f}")
     median = statistics.median(per_step)
-    print(f"median over {len(per_step)} episodes: {median:.4f} s = {median / unit:.1f} render units per evaluated "
-          f"step (policy {args.policy}, format {args.format}, policy time excluded; target <= 10)")
+    print(f"median over {len(per_step)} episodes: {median:.1f} render units per evaluated step (policy "
+          f"{args.policy}, format {args.format}, policy time excluded; target <= 4)")
 
 
 if __name__ == "__main__":

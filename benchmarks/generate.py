@@ -4,7 +4,9 @@
 
 For each task: the median wall seconds of one oracle episode (scene, physics, rendering, PNG encoding, row
 building; recording to Parquet excluded as it is done in bulk), divided by the render unit (the median seconds of
-one 256x128 TinyRenderer frame), which is measured in this same run by the shared script. Prints a table.
+one 256x128 TinyRenderer frame), which is measured in this same run by the shared script before the first task and
+after every task: each task is divided by the units measured beside it, so a machine whose load changes during the
+run still gives ratios that hold. Prints a table and the mean over the tasks.
 """
 from __future__ import annotations
 
@@ -38,7 +40,7 @@ def main() -> None:
     ap.add_argument("--render-unit", type=Path, default=DEFAULT_UNIT)
     args = ap.parse_args()
     tasks = list(TASKS) if args.tasks == "all" else args.tasks.split(",")
-    units = [render_unit(args.render_unit)]
+    units = [render_unit(args.render_unit)]  # also after every task: a task's ratio uses the units beside it
     world = World()
     rows = []
     for task in tasks:
@@ -53,14 +55,18 @@ def main() -> None:
             times.append(time.perf_counter() - t0)
             ok += ep.success
             steps += len(ep.actions)
-        rows.append((task, statistics.median(times), ok, steps))
-    units.append(render_unit(args.render_unit))
+        units.append(render_unit(args.render_unit))
+        rows.append((task, statistics.median(times), ok, steps, (units[-2] + units[-1]) / 2))
     unit = statistics.median(units)
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"render unit: {unit * 1000:.2f} ms (median of {units})")
+    print(f"render unit: {unit * 1000:.2f} ms (median of {len(units)}, measured before the first task and after "
+          f"each; each task is divided by the mean of the two beside it)")
     print(f"{'task':28s} {'s/episode':>10s} {'render units':>13s} {'success':>9s} {'actions/ep':>10s}")
-    for task, sec, ok, steps in rows:
-        print(f"{task:28s} {sec:10.4f} {sec / unit:13.1f} {ok:4d}/{args.episodes:<4d} {steps / args.episodes:10.2f}")
+    ratios = []
+    for task, sec, ok, steps, beside in rows:
+        ratios.append(sec / beside)
+        print(f"{task:28s} {sec:10.4f} {sec / beside:13.1f} {ok:4d}/{args.episodes:<4d} {steps / args.episodes:10.2f}")
+    print(f"mean over the {len(rows)} tasks: {statistics.mean(ratios):.1f} render units per episode, median "
+          f"{statistics.median(ratios):.1f}, largest {max(ratios):.1f}")
     print(f"peak resident memory of this process: {peak_mb:.0f} MB")
 
 
