@@ -186,10 +186,16 @@ START_METHOD = "forkserver" if "forkserver" in multiprocessing.get_all_start_met
 PRELOAD = ["converters.convert"]
 
 
-def _pool_context():
+def _pool_context(start: bool = False):
+    """The pool's context; with `start`, its forkserver is started now, so that its imports overlap the caller's
+    checks of the source (the first worker is forked only once they are done)."""
     context = multiprocessing.get_context(START_METHOD)
     if START_METHOD == "forkserver":
         context.set_forkserver_preload(PRELOAD)
+        if start:
+            from multiprocessing import forkserver
+
+            forkserver.ensure_running()
     return context
 
 
@@ -351,6 +357,8 @@ def convert_dataset(
     options = options.resolved()
     if workers < 1:
         raise ConvertError(f"--workers must be at least 1 (got {workers})")
+    if workers > 1:
+        _pool_context(start=True)
     try:
         source = open_source(dataset, allow_partial)
     except FileNotFoundError as err:

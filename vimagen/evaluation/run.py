@@ -277,7 +277,8 @@ def _worker_policy(spec: str, policy_options: dict):
         if "policy" in _WORKER:
             _WORKER.pop("finalize")()  # the policy before: its model or client goes
         _WORKER["watch"] = ServerWatch()
-        _WORKER.setdefault("world", None) or _WORKER.update(world=World())
+        if "world" not in _WORKER:
+            _WORKER["world"] = World()
         _WORKER["policy"] = load_policy(spec, **policy_options)
         _WORKER["key"] = key
         close = getattr(_WORKER["policy"], "close", None)
