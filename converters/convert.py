@@ -183,7 +183,7 @@ def _convert_unit(args) -> tuple[str, dict[str, int]]:
 # grow with the workers as it did when each spawned worker imported them itself; a plain fork of the caller would
 # copy its threads, locks and signal handlers. Without a forkserver (not POSIX) they are spawned.
 START_METHOD = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-PRELOAD = ["converters.convert"]
+PRELOAD = ["converters.forkserver", "converters.convert"]  # the first makes the forkserver die with its parent
 
 
 def _pool_context(start: bool = False):
@@ -191,6 +191,9 @@ def _pool_context(start: bool = False):
     checks of the source (the first worker is forked only once they are done)."""
     context = multiprocessing.get_context(START_METHOD)
     if START_METHOD == "forkserver":
+        from vimagen.generation.workers import FORKSERVER_PARENT
+
+        os.environ[FORKSERVER_PARENT] = str(os.getpid())  # whom the forkserver dies with (it may start now)
         context.set_forkserver_preload(PRELOAD)
         if start:
             from multiprocessing import forkserver

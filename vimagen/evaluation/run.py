@@ -6,8 +6,9 @@ shard is there), the shards, and `summary.json` / `summary.md`. A shard is compl
 again runs only the missing units (eval.json records each shard's size and SHA-256: a shard that no longer matches
 is evaluated again); other options are refused. Each worker builds its own policy from the spec
 (one model per worker) and its own PyBullet world. The units run here, on local worker processes, or as Ray tasks
-(one unit of seeds each, through generate's `ray_map`); all three give the same records. A worker whose first requests all fail to reach the policy's
-server (`ServerWatch`) stops the run with one line instead of recording a table of zeros.
+(one unit of seeds each, through generate's `ray_map`); all three give the same records. A worker whose first
+requests all fail to reach the policy's server (`ServerWatch`) stops the run with one line instead of recording a
+table of zeros.
 """
 from __future__ import annotations
 

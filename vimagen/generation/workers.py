@@ -14,6 +14,8 @@ import signal
 import sys
 import traceback
 
+FORKSERVER_PARENT = "VIMAGEN_FORKSERVER_PARENT"  # environment: the pid convert's forkserver dies with
+
 
 def main(index: int, parent: int, todo, events, out_dir: str, config: dict) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
