@@ -39,7 +39,7 @@ class Encoded:
     answer_mask: list[bool]
     images: list[torch.Tensor]  # per image: (tiles, 3, S, S), normalised pixels
     roles: list[str]
-    grounding: list[int] | None = None  # per image token: the class `litevlp_train.grounding` gives it, or None
+    grounding: list[tuple[int, int]] | None = None  # per image token: (texture, shape) classes (grounding.py)
 
     @property
     def pixel_values(self) -> torch.Tensor:
@@ -319,6 +319,6 @@ class Collator:
             out["moc_lengths"] = torch.cat(lengths)
         if any(f.grounding is not None for f in features):  # per image token, before MOC: the ViT sees them all
             out["grounding_labels"] = torch.tensor(
-                [t for f, k in zip(features, keeps) for t in (f.grounding or [IGNORE_INDEX] * k.numel())],
-                dtype=torch.long)
+                [t for f, k in zip(features, keeps) for t in (f.grounding or [(IGNORE_INDEX, IGNORE_INDEX)] * k.numel())],
+                dtype=torch.long)  # (image tokens, 2)
         return out

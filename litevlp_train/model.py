@@ -30,23 +30,24 @@ class LiteVLPForConditionalGeneration(InternVLForConditionalGeneration):
         self.moc_length_embedding = moc.LengthEmbedding(max_run, config.text_config.hidden_size)
         self.moc_stats = {"image_tokens": 0, "kept_tokens": 0, "tokens": 0}
         self.grounding_stats = {"loss_sum": 0.0, "batches": 0}
-        # Grounding supervision (litevlp_train.grounding): one class per image token, from the projected features.
-        classes = getattr(config, "grounding_classes", 0) or 0
-        self.grounding_head = torch.nn.Linear(config.text_config.hidden_size, classes) if classes else None
+        # Grounding supervision (litevlp_train.grounding): a texture and a shape class per image token, read from
+        # the projected features by one linear layer (its first outputs are the textures, then the shapes).
+        classes = len(getattr(config, "grounding_textures", None) or []) + len(getattr(config, "grounding_shapes", None) or [])
+        self.grounding_head = torch.nn.Linear(config.text_config.hidden_size, classes + 2) if classes else None
         self.post_init()
 
-    def add_grounding_head(self, names: list[str], weight: float) -> None:
-        """A fresh grounding head over `names` (class 0 is background), recorded in the config so that the saved
-        checkpoint loads with it. An existing head over the same names is kept (a resumed run)."""
-        names = list(names)
-        if self.grounding_head is not None and getattr(self.config, "grounding_names", None) == names:
-            self.config.grounding_weight = weight
-            return
-        self.config.grounding_classes = len(names) + 1
-        self.config.grounding_names = names
+    def add_grounding_head(self, textures: list[str], shapes: list[str], weight: float) -> None:
+        """A fresh grounding head over `textures` and `shapes` (class 0 of each is background), recorded in the
+        config so that the saved checkpoint loads with it. An existing head over the same classes is kept (a
+        resumed run)."""
+        textures, shapes = list(textures), list(shapes)
         self.config.grounding_weight = weight
-        generator = torch.Generator().manual_seed(0)  # the same head for the same names: runs repeat
-        head = torch.nn.Linear(self.config.text_config.hidden_size, len(names) + 1)
+        if self.grounding_head is not None and getattr(self.config, "grounding_textures", None) == textures \
+                and getattr(self.config, "grounding_shapes", None) == shapes:
+            return
+        self.config.grounding_textures, self.config.grounding_shapes = textures, shapes
+        generator = torch.Generator().manual_seed(0)  # the same head for the same classes: runs repeat
+        head = torch.nn.Linear(self.config.text_config.hidden_size, len(textures) + len(shapes) + 2)
         with torch.no_grad():
             head.weight.normal_(0.0, self.config.text_config.initializer_range, generator=generator)
             head.bias.zero_()
@@ -93,9 +94,14 @@ class LiteVLPForConditionalGeneration(InternVLForConditionalGeneration):
         return embeds.masked_scatter(mask.unsqueeze(-1), features.to(embeds.dtype)), projected
 
     def grounding_loss(self, projected: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-        """Cross-entropy of the grounding head over the labelled image tokens (labels -100 are ignored)."""
-        logits = self.grounding_head(projected.to(self.grounding_head.weight.dtype))
-        loss = torch.nn.functional.cross_entropy(logits.float(), labels.to(logits.device), ignore_index=-100)
+        """Cross-entropy of the grounding head, texture and shape summed, over the labelled image tokens
+        (labels: (tokens, 2); -100 is ignored)."""
+        logits = self.grounding_head(projected.to(self.grounding_head.weight.dtype)).float()
+        labels = labels.to(logits.device)
+        split = len(self.config.grounding_textures) + 1
+        ce = torch.nn.functional.cross_entropy
+        loss = ce(logits[:, :split], labels[:, 0], ignore_index=-100) + ce(logits[:, split:], labels[:, 1],
+                                                                           ignore_index=-100)
         self.grounding_stats["loss_sum"] += float(loss.detach())
         self.grounding_stats["batches"] += 1
         return loss

@@ -38,7 +38,7 @@ class ModelArguments:
     lora_dropout: float = field(default=0.0, metadata={"help": "Dropout on the adapters' input."})
     grounding_weight: float = field(default=0.0, metadata={
         "help": "Weight of the image-token grounding loss (litevlp_train.grounding: each observation token names the "
-                "object centred in it, from the data's obj_det rows); 0: off."})
+                "texture and shape of the object centred in it, from the data's obj_det rows); 0: off."})
 
     @property
     def moc_config(self) -> MOCConfig:
@@ -301,7 +301,7 @@ def build(model_args: ModelArguments, data_args: DataArguments, training_args: T
         if not index:
             raise DataError("--grounding_weight needs obj_det rows in --data (convert the episodes with --format "
                             "aux-b and add that set)")
-        model.add_grounding_head(index.names, model_args.grounding_weight)
+        model.add_grounding_head(index.textures, index.shapes, model_args.grounding_weight)
     if data_args.sets:
         rows = select_sets(rows, data_args.sets)
     if data_args.max_samples is not None:

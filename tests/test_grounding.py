@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from converters.convert import ConvertOptions, convert_dataset
 from litevlp_train.cli import app
 from litevlp_train.data import ChatEncoder, Collator, ConversationDataset, DataError, load_sets
-from litevlp_train.grounding import BACKGROUND, IGNORE, Box, BoxIndex, sample_targets, token_targets
+from litevlp_train.grounding import BACKGROUND, IGNORE, Box, BoxIndex, sample_targets, split_name, token_targets
 from litevlp_train.model import load_model
 from litevlp_train.train import parse, train
 
@@ -21,10 +21,17 @@ from litevlp_train.train import parse, train
 def test_each_object_names_the_token_that_holds_its_centre():
     base, block = Box("blue square", 0.30, 0.70, 0.30, 0.40), Box("red block", 0.33, 0.66, 0.08, 0.15)
     far = Box("green heart", 0.95, 0.10, 0.08, 0.15)
-    got = token_targets([(base, 1), (block, 2), (far, 3)], grid=4)
-    assert got[2 * 4 + 1] == 2  # block and base share cell (row 2, col 1): the smaller box names it
-    assert got[0 * 4 + 3] == 3
-    assert sum(c != BACKGROUND for c in got) == 2 and len(got) == 16
+    got = token_targets([(base, (1, 1)), (block, (2, 2)), (far, (3, 3))], grid=4)
+    assert got[2 * 4 + 1] == (2, 2)  # block and base share cell (row 2, col 1): the smaller box names it
+    assert got[0 * 4 + 3] == (3, 3)
+    assert sum(c != (BACKGROUND, BACKGROUND) for c in got) == 2 and len(got) == 16
+
+
+def test_names_split_into_texture_and_shape():
+    assert split_name("yellow paisley L-shaped block") == ("yellow paisley", "L-shaped block")
+    assert split_name("red and blue polka dot letter G") == ("red and blue polka dot", "letter G")
+    assert split_name("plastic shorter block") == ("plastic", "shorter block")
+    assert split_name("green block") == ("green", "block")
 
 
 def test_the_index_reads_obj_det_answers_and_skips_prompt_assets():
@@ -36,10 +43,10 @@ def test_the_index_reads_obj_det_answers_and_skips_prompt_assets():
             {"set": "obj_loc", "episode": "e", "step": 1, "conversations": [{"from": "gpt", "value": answer}]}]
     index = BoxIndex.from_rows(rows)
     assert list(index.frames) == [("e", 0)]
-    assert index.names == ["blue square", "yellow paisley triangle"]
+    assert index.textures == ["blue", "yellow paisley"] and index.shapes == ["square", "triangle"]
     targets = sample_targets(index, "e", 0, ["prompt_asset", "current"], [1, 1], 16)
-    assert targets[:16] == [IGNORE] * 16  # the prompt asset is not the described frame
-    assert targets[16 + 2 * 4 + 1] == 1 and targets[16 + 3 * 4 + 3] == 2
+    assert targets[:16] == [(IGNORE, IGNORE)] * 16  # the prompt asset is not the described frame
+    assert targets[16 + 2 * 4 + 1] == (1, 1) and targets[16 + 3 * 4 + 3] == (2, 2)
     assert sample_targets(index, "e", 5, ["current"], [1], 16) is None  # a frame nobody described
 
 
@@ -66,9 +73,10 @@ def test_training_with_grounding_logs_its_loss_and_saves_the_head(aux, tmp_path)
     history = json.loads((out / "trainer_state.json").read_text())["log_history"]
     assert any(h.get("grounding_loss", 0) > 0 for h in history)
     config = json.loads((out / "config.json").read_text())
-    assert config["grounding_weight"] == 0.5 and config["grounding_classes"] == len(config["grounding_names"]) + 1
+    assert config["grounding_weight"] == 0.5
     model = load_model(out)
-    assert model.grounding_head is not None and model.grounding_head.out_features == config["grounding_classes"]
+    classes = len(config["grounding_textures"]) + len(config["grounding_shapes"]) + 2
+    assert model.grounding_head is not None and model.grounding_head.out_features == classes
 
     # d-inbc's current frame is described by obj_det: its tokens carry targets through the collator
     encoder = ChatEncoder.from_pretrained(aux / "model")
@@ -78,7 +86,7 @@ def test_training_with_grounding_logs_its_loss_and_saves_the_head(aux, tmp_path)
     sample = view[0]
     assert sample.grounding is not None and len(sample.grounding) == encoder.image_seq_length
     batch = Collator(encoder.tokenizer.pad_token_id, encoder.context_id, 28, model_moc_off(), 4)([sample, view[1]])
-    assert batch["grounding_labels"].shape[0] == 2 * encoder.image_seq_length
+    assert tuple(batch["grounding_labels"].shape) == (2 * encoder.image_seq_length, 2)
 
 
 def model_moc_off():
