@@ -552,6 +552,44 @@ def test_show_writes_what_the_name_says(name, magic, ds, tmp_path):
     no_temporaries(tmp_path)
 
 
+def test_show_by_task_and_seed_draws_that_episode(ds, tmp_path):
+    from vimagen.dataset import iter_episodes
+
+    rows = list(iter_episodes(ds, columns=["episode_id", "task", "seed"]))
+    for index, row in enumerate(rows):
+        by_index, by_seed = tmp_path / f"i{index}.png", tmp_path / f"s{index}.png"
+        assert invoke("show", ds, "--episode", index, "--out", by_index).exit_code == 0
+        result = invoke("show", ds, "--task", row["task"], "--seed", row["seed"], "--out", by_seed)
+        assert result.exit_code == 0 and row["episode_id"] in result.stdout, result.output
+        assert by_seed.read_bytes() == by_index.read_bytes()
+    one_line(invoke("show", ds, "--task", "rotate", "--seed", 999, "--out", tmp_path / "x.png"), 2,
+             "no episode of rotate seed 999", str(rows[0]["seed"]))
+    one_line(invoke("show", ds, "--task", "twist", "--seed", 0, "--out", tmp_path / "x.png"), 2,
+             "no episode of task 'twist'")
+    one_line(invoke("show", ds, "--task", "rotate", "--out", tmp_path / "x.png"), 2, "--task and --seed go together")
+    one_line(invoke("show", ds, "--episode", 0, "--task", "rotate", "--seed", 0, "--out", tmp_path / "x.png"), 2,
+             "not both")
+    one_line(invoke("show", ds, "--partition", "L1", "--out", tmp_path / "x.png"), 2, "--partition applies")
+    one_line(invoke("show", ds, "--task", "rotate", "--seed", 0, "--partition", "L9", "--out", tmp_path / "x.png"),
+             2, "unknown partition")
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_show_draws_a_legend_and_the_rotation(ds):
+    import json
+
+    from vimagen.dataset import iter_episodes
+    from vimagen.show import contact_sheet, legend, rotation_degrees
+
+    row = next(r for r in iter_episodes(ds) if r["task"] == "rotate")
+    angle = json.loads(row["task_info"])["angle_in_degree"]
+    assert abs(rotation_degrees(row["actions"][0])) == angle  # the turn the prompt asks for, on the sheet
+    sheet = contact_sheet(row)
+    band = legend(sheet.shape[1], "suction")
+    assert any((sheet[y: y + len(band)] == band).all() for y in range(sheet.shape[0] - len(band)))
+    assert not (legend(sheet.shape[1], "spatula") == band).all()  # sweep start / end, no rotation
+
+
 def test_show_refuses_an_unknown_image_suffix(ds, tmp_path):
     one_line(invoke("show", ds, "--out", tmp_path / "sheet.gif"), 2, ".png or .jpg")
 

@@ -288,11 +288,15 @@ def merge(
 @one_line_errors(fix="choose another --out")
 def show(
     dataset: Path = typer.Argument(..., help="A generated dataset directory or one shard."),
-    episode: int = typer.Option(0, help="Index of the episode (in shard order)."),
+    episode: int = typer.Option(None, help="Index of the episode in shard order (default 0; or use --task/--seed)."),
+    task: str = typer.Option(None, help="With --seed: draw the episode of this task ..."),
+    seed: int = typer.Option(None, help="... and this seed (as in its episode id, e.g. rotate-train-0000003)."),
+    partition: str = typer.Option(None, help="With --task/--seed: the partition, where the dataset holds several."),
     out: Path = typer.Option(Path("episode.png"), help="Where to write the contact sheet (.png or .jpg)."),
 ) -> None:
-    """Draw one episode as a contact sheet: prompt, prompt assets, every observation, actions drawn on them."""
-    from vimagen.dataset import DamagedShard, load_episode
+    """Draw one episode as a contact sheet: prompt, prompt assets, every observation, actions drawn on them
+    (a legend on the sheet says the marks: red pick / sweep start, blue place / sweep end, rotations in degrees)."""
+    from vimagen.dataset import DamagedShard, find_episode, load_episode
     from vimagen.quiet import silenced
     from vimagen.show import IMAGE_SUFFIXES, DamagedEpisode, contact_sheet, write_image
 
@@ -305,13 +309,22 @@ def show(
         if is_conversion(dataset):
             raise UsageError(f"{dataset} is a conversion (of `vimagen convert`); `vimagen show` draws the episodes "
                              f"of its source dataset")
+        if (task is None) != (seed is None):
+            raise UsageError("--task and --seed go together: give both (or --episode K alone)")
+        if task is not None and episode is not None:
+            raise UsageError("give --episode K or --task T --seed S, not both")
+        if partition is not None and task is None:
+            raise UsageError("--partition applies with --task and --seed only")
+        if partition is not None:
+            check_partition(partition)
+        episode = find_episode(dataset, task, seed, partition) if task is not None else (episode or 0)
         row = load_episode(dataset, episode)
         if "observations" not in row:
             raise UsageError(f"{dataset} holds no episodes (it is not a shard of `vimagen generate`)")
         with silenced(2):  # libpng's own "libpng error:" lines; a damaged image is reported below
             sheet = contact_sheet(row)
     except DamagedEpisode as err:
-        fail(f"episode {episode} of {dataset} is damaged ({err}); run `vimagen validate` on the dataset and "
+        fail(f"episode {row['episode_id']} (index {episode}) of {dataset} is damaged ({err}); run `vimagen validate` on the dataset and "
              f"regenerate the shard it names", code=1)
     except DamagedShard as err:
         fail(str(err), code=1)

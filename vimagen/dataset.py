@@ -67,6 +67,39 @@ def load_episode(dataset: str | Path, index: int) -> dict:
     raise IndexError(f"episode {index} is out of range: the dataset holds {seen} episodes")
 
 
+def find_episode(dataset: str | Path, task: str, seed: int, partition: str | None = None) -> int:
+    """The shard-order index of the episode of `task` and `seed` (and `partition`, needed only when the dataset
+    holds that task and seed in several partitions, as an evaluation run over L1-L4 does). Reads only the task,
+    partition and seed columns. Raises IndexError (no such episode, or several) or DamagedShard."""
+    found: list[tuple[int, str]] = []
+    seeds: set[int] = set()
+    seen = 0
+    for shard in shard_paths(dataset):
+        try:
+            table = pq.ParquetFile(shard).read(columns=["task", "partition", "seed"])
+        except (pa.ArrowException, OSError, KeyError) as err:
+            raise DamagedShard(f"{shard} is damaged, not a readable episode shard ({err}); run `vimagen validate` "
+                               f"on the dataset and regenerate the shard") from None
+        for i, (t, p, s) in enumerate(zip(*(table.column(c).to_pylist() for c in ("task", "partition", "seed")))):
+            if t == task:
+                seeds.add(s)
+                if s == seed and partition in (None, p):
+                    found.append((seen + i, p))
+        seen += table.num_rows
+    where = f"{task} seed {seed}" + (f" in partition {partition}" if partition else "")
+    if not found:
+        if not seeds:
+            raise IndexError(f"the dataset holds no episode of task {task!r}; `vimagen stats {dataset}` lists its "
+                             f"tasks")
+        near = sorted(seeds, key=lambda s: (abs(s - seed), s))[:3]
+        raise IndexError(f"the dataset holds no episode of {where}; its seeds of {task} include "
+                         f"{', '.join(map(str, sorted(near)))}")
+    if len(found) > 1:
+        raise IndexError(f"the dataset holds {where} in {len(found)} partitions ({', '.join(p for _, p in found)}); "
+                         f"pick one with --partition")
+    return found[0][0]
+
+
 def image(cell: dict) -> np.ndarray:
     """Decode an image cell of a row (RGB HxWx3 or segmentation HxW, uint8)."""
     return decode_png(cell["bytes"])

@@ -9,11 +9,13 @@ import numpy as np
 
 from vimagen.dataset import image
 from vimagen.recorder import temp_name
+from vimagen.records import quaternion_yaw
 from vimagen.sim.cameras import CAMERAS
+from vimagen.sim.effectors import END_EFFECTORS, SPATULA
 
 _PAD = 6
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
-_PICK, _PLACE = (255, 60, 60), (40, 200, 255)
+_PICK, _PLACE, _ARROW = (255, 60, 60), (40, 200, 255), (255, 255, 0)
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")  # cv2 picks the encoding from the name
 JPEG_QUALITY = 90
 
@@ -35,14 +37,45 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
     return np.vstack([band, img])
 
 
+def rotation_degrees(action: dict) -> int:
+    """How far the action turns the held object about +z, in whole degrees within [-180, 180)."""
+    turn = np.degrees(quaternion_yaw(action["pose1_rotation"]) - quaternion_yaw(action["pose0_rotation"]))
+    turn = (turn + 180.0) % 360.0 - 180.0  # the shorter way round
+    return int(round(turn)) if np.isfinite(turn) else 0
+
+
 def _draw_action(img: np.ndarray, view: str, action: dict, k: int) -> None:
     cam = CAMERAS[view]
     p0 = tuple(int(v) for v in cam.pixel(*action["pose0_position"]))
     p1 = tuple(int(v) for v in cam.pixel(*action["pose1_position"]))
-    cv2.arrowedLine(img, p0, p1, (255, 255, 0), 1, cv2.LINE_AA, tipLength=0.08)
+    cv2.arrowedLine(img, p0, p1, _ARROW, 1, cv2.LINE_AA, tipLength=0.08)
     cv2.circle(img, p0, 4, _PICK, 1, cv2.LINE_AA)
     cv2.circle(img, p1, 4, _PLACE, 1, cv2.LINE_AA)
-    cv2.putText(img, str(k + 1), (p1[0] + 5, p1[1] - 5), _FONT, 0.35, (255, 255, 0), 1, cv2.LINE_AA)
+    turn = rotation_degrees(action)
+    text = f"{k + 1}" + (f" rot {turn:+d}" if turn else "")
+    cv2.putText(img, text, (p1[0] + 5, p1[1] - 5), _FONT, 0.35, _ARROW, 1, cv2.LINE_AA)
+
+
+def _action_label(action: dict, k: int) -> str:
+    turn = rotation_degrees(action)
+    return f" -> action {k + 1}" + (f", rot {turn:+d} deg" if turn else "")
+
+
+def legend(width: int, end_effector: str) -> np.ndarray:
+    """A band saying what the marks drawn on the observations mean (sweep start/end for the spatula)."""
+    start, end = ("sweep start", "sweep end") if end_effector == SPATULA else ("pick", "place")
+    band = np.full((22, width, 3), 255, np.uint8)
+    x = 6
+    for colour, text in ((_PICK, start), (_PLACE, end)):
+        cv2.circle(band, (x + 4, 11), 4, colour, 1, cv2.LINE_AA)
+        cv2.putText(band, text, (x + 14, 15), _FONT, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
+        x += 24 + 9 * len(text)
+    cv2.arrowedLine(band, (x, 11), (x + 28, 11), (170, 170, 0), 1, cv2.LINE_AA, tipLength=0.3)
+    text = "action k (its number at the end)" + ("" if end_effector == SPATULA else
+                                                  "; rot: the held object's turn in degrees, + is counter-clockwise "
+                                                  "seen from above")
+    cv2.putText(band, text, (x + 36, 15), _FONT, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
+    return band
 
 
 def _row(tiles: list[np.ndarray], width: int) -> np.ndarray:
@@ -68,7 +101,8 @@ def contact_sheet(row: dict) -> np.ndarray:
     text = np.full((16 * len(lines) + 6, width, 3), 255, np.uint8)
     for i, line in enumerate(lines):
         cv2.putText(text, line, (4, 14 + 16 * i), _FONT, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    blocks = [text]
+    effector = row.get("end_effector")
+    blocks = [text, legend(width, END_EFFECTORS[effector] if isinstance(effector, int) else effector)]
     assets = [_label(_image(a[f"rgb_{v}"], f"prompt asset {a['name']} {v}"), f"{{{a['name']}}} {a['type']} {v}")
               for a in row["prompt_assets"] for v in ("front", "top")]
     for i in range(0, len(assets), 4):
@@ -79,7 +113,8 @@ def contact_sheet(row: dict) -> np.ndarray:
             img = _image(obs[f"rgb_{view}"], f"observation {t} {view}").copy()
             if t < len(row["actions"]):
                 _draw_action(img, view, row["actions"][t], t)
-            tiles.append(_label(img, f"obs {t} {view}" + (f" -> action {t + 1}" if t < len(row["actions"]) else "")))
+            tiles.append(_label(img, f"obs {t} {view}" + (_action_label(row["actions"][t], t)
+                                                          if t < len(row["actions"]) else "")))
         blocks.append(_row(tiles, width))
     return np.vstack([np.vstack([b, np.full((_PAD, width, 3), 255, np.uint8)]) for b in blocks])
 
