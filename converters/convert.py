@@ -32,7 +32,7 @@ from vimagen.generation.manifest import differences
 from vimagen.recorder import file_sha256, write_json_atomic
 
 from .auxiliary import AUX_SETS, aux_samples
-from .episodes import ConvertError, DatasetError, open_shard, read_episodes, shard_paths
+from .episodes import ConvertError, DatasetError, check_actions, open_shard, read_episodes, shard_paths
 from .perception import Perception
 from .samples import ANSWER_MODES, IMAGE_ORDERS, MAIN_FORMATS, main_samples
 from .writer import SampleShardWriter
@@ -344,6 +344,7 @@ def convert_dataset(
         raise DatasetError(str(err)) from None
     for shard in source.shards:
         open_shard(shard)  # fail early, before any output, on a shard that is not an episode shard
+        check_actions(shard, source.manifest.command if source.manifest else None)  # ... or on an unusable action
     if out.exists() and not out.is_dir():
         raise ConvertError(f"output {out} exists and is not a directory; choose another --out")
     out.mkdir(parents=True, exist_ok=True)

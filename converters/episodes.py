@@ -7,6 +7,7 @@ apart, so reading `observations.list.element.rgb_front.bytes` alone skips the ot
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -136,6 +137,25 @@ def open_shard(shard: Path) -> pq.ParquetFile:
     if missing:
         raise DatasetError(f"{shard} is not an episode shard of `vimagen generate` (no column {missing[0]})")
     return f
+
+
+def check_actions(shard: Path, command: str | None = None) -> None:
+    """Refuse (DatasetError naming the episode) a shard whose actions hold a number that is not finite (NaN, inf):
+    no answer can be written for it. `command` is the generation's own, named in the fix. Reads only the episode
+    ids and actions."""
+    try:
+        table = pq.ParquetFile(shard).read(columns=["episode_id", "actions"])
+    except (pa.ArrowException, OSError) as err:
+        raise DatasetError(f"{shard} is not a readable Parquet shard ({err}); regenerate it") from None
+    for eid, actions in zip(table.column("episode_id").to_pylist(), table.column("actions").to_pylist()):
+        for i, action in enumerate(actions):
+            for key in ("pose0_position", "pose1_position", "pose0_rotation", "pose1_rotation"):
+                values = action.get(key) or []
+                if not all(v is not None and math.isfinite(v) for v in values):
+                    again = f"`{command}` again" if command else "the generate command again"
+                    raise DatasetError(f"{shard.name}: episode {eid}: action {i} {key} {values} is not finite "
+                                       f"(the shard is damaged); remove that shard and run {again} to "
+                                       f"regenerate it")
 
 
 def _end_effector_names(f: pq.ParquetFile) -> list[str]:

@@ -137,6 +137,43 @@ def test_source_without_manifest_or_with_a_changed_shard_is_refused(source, copy
     assert not (tmp_path / "d").exists()
 
 
+def rewrite_shard(path, name: str, change) -> None:
+    """Rewrite shard `name` of dataset `path` with `change(rows)` applied, and fix its size and SHA-256 in the
+    manifest: an edit that hashes alone cannot see."""
+    import pyarrow as pa
+
+    shard = path / name
+    table = pq.read_table(shard)
+    rows = table.to_pylist()
+    change(rows)
+    pq.write_table(pa.Table.from_pylist(rows, schema=table.schema), shard)
+    edit_json(path / "manifest.json", lambda m: m["units"][name].update(
+        bytes=shard.stat().st_size, sha256=hashlib.sha256(shard.read_bytes()).hexdigest()))
+
+
+def test_convert_of_a_manifest_planning_more_shards_is_one_line(source, copy, tmp_path):
+    import shlex
+
+    src = copy(source)
+    edit_json(src / "manifest.json", lambda m: m.update(units_planned=m["units_planned"] + 1))
+    line = one_line_error(invoke("convert", src, "--format", "d-inbc", "--out", tmp_path / "c"), "plans 5 shards")
+    assert "was edited" in line and "vimagen generate" in line and not (tmp_path / "c").exists()
+    command = shlex.split(line.split("`")[1])[1:]  # the fix it names: the generation's own command resumes it
+    assert invoke(*command, "--out", src).exit_code == 0
+    assert load_manifest(src).units_planned == 4 and validate(src) == []
+
+
+def test_convert_of_a_nan_action_names_the_episode_and_writes_nothing(source, copy, tmp_path):
+    src = copy(source)
+    name = sorted(shards(src))[0]
+    rewrite_shard(src, name, lambda rows: rows[0]["actions"][0].update(pose1_position=[0.5, float("nan")]))
+    episode = pq.read_table(src / name, columns=["episode_id"]).column(0)[0].as_py()
+    line = one_line_error(invoke("convert", src, "--format", "d-inbc", "--out", tmp_path / "c"), episode)
+    assert "pose1_position" in line and "not finite" in line and "vimagen generate" in line
+    assert not (tmp_path / "c").exists()
+    assert any("pose1_position" in p and "not a finite number" in p for p in validate(src)), validate(src)
+
+
 def test_export_vima_refuses_an_incomplete_source(source, copy, tmp_path):
     src = copy(source)
     make_incomplete(src)

@@ -148,6 +148,10 @@ def open_source(dataset: str | Path, allow_partial: bool = False) -> Source:
         if source.running:
             raise ValueError(f"dataset {path} is still being generated ({done}); wait for `{manifest.command}` "
                              f"to end{partial}")
+        if not source.missing:  # every shard its options plan is there: the count of planned shards was edited
+            raise ValueError(f"dataset {path}: its {MANIFEST} plans {manifest.units_planned} shards but lists all "
+                             f"{len(manifest.units)} that its options give (the file was edited); run "
+                             f"`{manifest.command}` again to rewrite it")
         first = f"{source.missing[0]}{f' and {len(source.missing) - 1} more' if len(source.missing) > 1 else ''}"
         raise ValueError(f"dataset {path} is incomplete ({done}; missing {first}); finish it with "
                          f"`{manifest.command}`{partial}")

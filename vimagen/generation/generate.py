@@ -325,6 +325,7 @@ def open_output(out_dir: Path, job: Job, overwrite: bool = False) -> Manifest:
         old = None
     if old is not None and old.job == job.fingerprint():
         _refuse_foreign(out_dir, foreign_entries(out_dir, old))
+        old.units_planned = fresh.units_planned  # the plan is the options' (a count edited by hand is put right)
         return _tidy(out_dir, old)
     why = "; ".join(differences(old.job, job.fingerprint())) if old else "unreadable manifest"
     if not overwrite:

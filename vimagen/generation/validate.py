@@ -8,6 +8,7 @@ A directory whose meta.json says `"kind": "conversations"` is a converted datase
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -256,7 +257,9 @@ def check_row(row: dict, unit: WorkUnit | None, config: dict | None) -> list[str
     for i, a in enumerate(actions):
         for pose in ("pose0_position", "pose1_position"):
             x, y = a[pose]
-            if not (X_BOUNDS[0] - _EPS <= x <= X_BOUNDS[1] + _EPS
+            if not (math.isfinite(x) and math.isfinite(y)):
+                out.append(f"action {i} {pose} ({x}, {y}) is not a finite number")
+            elif not (X_BOUNDS[0] - _EPS <= x <= X_BOUNDS[1] + _EPS
                     and Y_BOUNDS[0] - _EPS <= y <= Y_BOUNDS[1] + _EPS):
                 out.append(f"action {i} {pose} ({x:.3f}, {y:.3f}) is outside the workspace")
         if a["obj_id"] != -1 and a["obj_id"] not in ids:
