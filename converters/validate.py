@@ -3,6 +3,7 @@ shards (list, sizes, hashes, counts), nothing a killed run left or a user added,
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 from collections import Counter
@@ -16,8 +17,9 @@ import pyarrow.parquet as pq
 from vimagen.generation.generate import TEMP_NAME, is_busy
 from vimagen.recorder import file_sha256
 
-from .convert import KIND, read_meta
+from .convert import EXPORT_DIRS, KIND, is_ours, read_meta
 from .episodes import ConvertError
+from .export import internvl_conversations
 from .geometry import HEIGHT, WIDTH
 from .parse import AnswerError, parse_answer
 from .samples import MAIN_FORMATS
@@ -133,6 +135,14 @@ def validate_converted(path: str | Path) -> list[str]:
         ]
     if not meta.get("complete"):
         problems.append(f"meta.json says the conversion is incomplete; {again}")
+    elif "command" in meta and not (path / "README.md").is_file():  # `vimagen convert` writes both
+        problems.append(f"README.md: the dataset card is missing; {again} to rewrite it")
+    problems += [
+        f"{p.name}: not written by vimagen convert; move it out of the conversion (`datasets` and the trainers "
+        f"read the whole directory)"
+        for p in sorted(path.iterdir())
+        if not is_ours(p.name) or (p.name in EXPORT_DIRS and not p.is_dir()) or p.is_symlink()
+    ]
     names = meta.get("shards")
     if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
         problems.append("meta.json lists no shards (its \"shards\" entry is missing or edited)")
@@ -147,6 +157,7 @@ def validate_converted(path: str | Path) -> list[str]:
     if "outputs" in meta and outputs is None:
         problems.append("meta.json: its \"outputs\" record is not a mapping (edited)")
     ids: list[str] = []
+    exported = {target: [] for target in EXPORT_DIRS if (path / target).is_dir()}  # per sample, what it must list
     sets: Counter = Counter()
     tasks: Counter = Counter()
     episodes: set[str] = set()
@@ -157,7 +168,7 @@ def validate_converted(path: str | Path) -> list[str]:
             problems.append(f"shard {name} named in meta.json is missing; {again}")
             continue
         if outputs is not None and meta.get("complete"):
-            problems += _check_record(shard, outputs.get(name))
+            problems += _check_record(shard, outputs.get(name), (meta.get("inputs") or {}).get(name))
         try:
             f = pq.ParquetFile(shard)
             if not f.schema_arrow.remove_metadata().equals(SCHEMA.remove_metadata()):
@@ -168,6 +179,8 @@ def validate_converted(path: str | Path) -> list[str]:
                 for row in batch.to_pylist():
                     n += 1
                     ids.append(row["id"])
+                    for target, digests in exported.items():
+                        digests.append(_entry_digest(target, row))
                     sets[row["set"]] += 1
                     tasks[row["task"]] += 1
                     episodes.add(row["episode"])
@@ -191,16 +204,20 @@ def validate_converted(path: str | Path) -> list[str]:
         for key, value in found.items():
             if meta.get(key) != value:
                 problems.append(f"meta.json counts {key} {meta.get(key)}, the shards hold {value}")
-        problems += _check_exports(path, meta, ids)
+        problems += _check_exports(path, meta, ids, exported)
     if extra:
         problems.append(f"... and {extra} more problems")
     return problems
 
 
-def _check_record(shard: Path, record) -> list[str]:
-    """The shard against its size and SHA-256 in meta.json's "outputs"."""
+def _check_record(shard: Path, record, source_sha256: str | None) -> list[str]:
+    """The shard against its size and SHA-256 in meta.json's "outputs", and the source shard's SHA-256 it records
+    against the one in "inputs"."""
     if not isinstance(record, dict):
         return [f"shard {shard.name}: meta.json records no size and hash for it"]
+    if record.get("source_sha256") != source_sha256:
+        return [f"shard {shard.name}: meta.json's outputs give its source shard another SHA-256 than its inputs "
+                f"(edited); run the same `vimagen convert` again: a resume converts it anew"]
     size = shard.stat().st_size
     if size != record.get("bytes"):
         return [
@@ -212,9 +229,23 @@ def _check_record(shard: Path, record) -> list[str]:
     return []
 
 
-def _check_exports(path: Path, meta: dict, ids: list[str]) -> list[str]:
-    """The exports `convert --export` wrote into the conversion: their listing names every sample, in order, and
-    every image file it names exists."""
+def _entry_digest(target: str, row: dict) -> str | None:
+    """What export `target` must list for sample `row` (its images and conversations), as a digest."""
+    try:
+        convs = row["conversations"] if target == "llara" else internvl_conversations(row)
+    except ConvertError:  # image tokens out of order: check_sample reports it
+        return None
+    return _digest([im["path"] for im in row["images"]], convs)
+
+
+def _digest(images: list[str], conversations: list[dict]) -> str:
+    turns = [[c["from"], c["value"]] for c in conversations]
+    return hashlib.sha256(json.dumps([images, turns]).encode()).hexdigest()
+
+
+def _check_exports(path: Path, meta: dict, ids: list[str], exported: dict[str, list]) -> list[str]:
+    """The exports `convert --export` wrote into the conversion: their listing names every sample, in order, with
+    the sample's own images and conversations; every image file it names exists, and nothing else is there."""
     out = []
     fix = "remove {0}/ and run the same `vimagen convert --export {0}` again"
     llara = path / "llara"
@@ -224,6 +255,7 @@ def _check_exports(path: Path, meta: dict, ids: list[str]) -> list[str]:
             entries = json.loads(listing.read_text())
             images = [(llara, p) for e in entries for p in e["image"]]
             out += _check_listing("llara", listing, [e["id"] for e in entries], images, ids)
+            out += _check_entries("llara", listing, entries, exported.get("llara"), llara, images)
         except FileNotFoundError:
             out.append(f"llara/{listing.name}: missing; {fix.format('llara')}")
         except (ValueError, TypeError, KeyError) as err:
@@ -235,8 +267,12 @@ def _check_exports(path: Path, meta: dict, ids: list[str]) -> list[str]:
             # this export's own files, also where the paths are absolute ones written before a move or copy
             root, annotation = _here(internvl, entry["root"]), _here(internvl, entry["annotation"])
             lines = [json.loads(line) for line in annotation.read_text().splitlines() if line.strip()]
-            images = [(root, p) for e in lines for p in ([e["image"]] if isinstance(e["image"], str) else e["image"])]
+            for e in lines:
+                e["image"] = [e["image"]] if isinstance(e["image"], str) else e["image"]
+            images = [(root, p) for e in lines for p in e["image"]]
             out += _check_listing("internvl", annotation, [e["id"] for e in lines], images, ids)
+            out += _check_entries("internvl", annotation, lines, exported.get("internvl"), internvl, images,
+                                  {"internvl_meta.json"})
             if entry.get("length") != len(ids):
                 out.append(f"internvl/internvl_meta.json: length {entry.get('length')}, the conversion holds "
                            f"{len(ids)} samples; {fix.format('internvl')}")
@@ -250,6 +286,27 @@ def _check_exports(path: Path, meta: dict, ids: list[str]) -> list[str]:
 def _here(export: Path, path: str) -> Path:
     """`path` of internvl_meta.json inside the export directory `export` (relative, or absolute: its last part)."""
     return export / (Path(path).name if Path(path).is_absolute() else path)
+
+
+def _check_entries(target: str, listing: Path, entries: list[dict], digests: list | None, export: Path,
+                   images: list[tuple[Path, str]], more: set[str] = frozenset()) -> list[str]:
+    """Each listed entry against its sample (images and conversations, when the listing is complete), and every
+    file of the export against what it must hold (the listing, `more`, the images it names)."""
+    out = []
+    fix = f"remove {target}/ and run the same `vimagen convert --export {target}` again"
+    if digests is not None and len(digests) == len(entries):
+        for entry, digest in zip(entries, digests):
+            if _digest(entry["image"], entry["conversations"]) != digest:
+                out.append(f"{target}/{listing.name}: sample {entry['id']} is not the conversion's (its images or "
+                           f"conversations were edited); {fix}")
+                break
+    wanted = {listing.resolve(), *((export / name).resolve() for name in more),
+              *((root / p).resolve() for root, p in images)}
+    foreign = sorted(p for p in export.rglob("*") if (p.is_file() or p.is_symlink()) and p.resolve() not in wanted)
+    if foreign:
+        out.append(f"{target}: {foreign[0].relative_to(export)} is not part of the export"
+                   f"{f' (and {len(foreign) - 1} more)' if len(foreign) > 1 else ''}; move it out or {fix}")
+    return out
 
 
 def _check_listing(target: str, listing: Path, listed: list[str], images: list[tuple[Path, str]],

@@ -640,12 +640,25 @@ def test_tasks_json_and_plain_output_in_a_pipe():
         assert line.startswith(r["task"] + "\t") and line.endswith(r["template"])
 
 
-def _started(proc, path: Path, timeout: float = 120) -> None:
+def _writing(proc, path: Path, workers: int, timeout: float = 900) -> set[int]:
+    """Wait until a shard is finished and each of `workers` processes is writing one (its temporary shard is named
+    by its pid): every worker then has its world and its SIGTERM handler, the state a stop must unwind. Returns
+    those pids. The timeout only keeps a broken run from hanging the suite; the wait is for that state."""
+    writers: set[int] = set()
     t0 = time.time()
-    while not list(path.glob("*.parquet")):
+    while len(writers) < workers or not list(path.glob("*.parquet")):
         assert proc.poll() is None, proc.communicate()
-        assert time.time() - t0 < timeout
-        time.sleep(0.2)
+        assert time.time() - t0 < timeout, (writers, listing(path) if path.exists() else None)
+        writers |= {int(p.name.rsplit("-", 1)[1]) for p in path.glob(".*.parquet.tmp-*")}
+        time.sleep(0.02)
+    return writers
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ", 1)[1][0] == "Z"  # a zombie has stopped too
+    except (FileNotFoundError, ProcessLookupError):
+        return True
 
 
 @pytest.mark.parametrize("workers", [1, 2])
@@ -656,11 +669,13 @@ def test_sigterm_stops_workers_and_says_resume(workers, tmp_path):
     proc = subprocess.Popen([str(c) for c in cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONWARNINGS": "default"})
     try:
-        _started(proc, out)
+        writers = _writing(proc, out, workers)
+        assert (proc.pid in writers) == (workers == 1)  # one worker runs in the process itself
         proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=300)
     finally:
         proc.kill()
+    assert all(_gone(pid) for pid in writers), writers
     assert proc.returncode == 128 + signal.SIGTERM, err
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and "stopped" in lines[0] and "run the same command again to resume" in lines[0], err

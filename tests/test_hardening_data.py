@@ -365,7 +365,33 @@ GENERATION_CORRUPTIONS = {
                 "manifest.json says 99"),
     "same-size bit flip": (lambda d: flip_a_byte(d / "rotate-train-00000.parquet"), "its SHA-256 is not the one"),
     "foreign file": (lambda d: (d / "notes.txt").write_text("x"), "notes.txt: not written by vimagen"),
+    "generator_version edited, hashes fixed up": (lambda d: rewrite_shard(
+        d, "rotate-train-00000.parquet", lambda rows: rows[0].update(generator_version="vimagen-9.9")),
+        "generator_version 'vimagen-9.9' is not the"),
+    "complete false on a finished dataset": (lambda d: edit_json(d / "manifest.json", lambda m: m.update(
+        complete=False)), 'says "complete": false but lists 4 of 4'),
+    "shard replaced by a symlink to identical bytes": (lambda d: symlink_shard(d, "rotate-train-00000.parquet"),
+                                                       "rotate-train-00000.parquet: a symbolic link"),
 }
+FIXES = {  # the fix the problem line names, for the corruptions that hashes alone cannot see
+    "generator_version edited, hashes fixed up": "remove the shard and run the generate command again",
+    "complete false on a finished dataset": "again to rewrite it",
+    "shard replaced by a symlink to identical bytes": "replace it by a copy of the file it points to",
+    "llara json edited": "remove llara/ and run the same `vimagen convert --export llara` again",
+    "foreign file in llara": "move it out",
+    "foreign image in internvl": "move it out",
+    "foreign file at the root": "move it out of the conversion",
+    "card deleted": "again to rewrite it",
+    "source_sha256 edited": "run the same `vimagen convert` again",
+    "inputs edited": "run the same `vimagen convert` again",
+}
+
+
+def symlink_shard(d, name: str) -> None:
+    target = d.parent / f"kept-{name}"
+    shutil.copy(d / name, target)
+    (d / name).unlink()
+    (d / name).symlink_to(target)
 
 
 @pytest.mark.parametrize("corruption", sorted(GENERATION_CORRUPTIONS))
@@ -375,6 +401,8 @@ def test_validate_catches_each_corruption_of_a_generation(source, copy, corrupti
     plant(out)
     problems = validate(out)
     assert any(message in p for p in problems), (message, problems)
+    line = next(p for p in problems if message in p)
+    assert "\n" not in line and FIXES.get(corruption, "") in line, line
     result = invoke("validate", out)
     assert result.exit_code == 1 and "Traceback" not in result.output, result.output
 
@@ -399,7 +427,24 @@ CONVERSION_CORRUPTIONS = {
     "kind edited": (lambda d: edit_json(d / "meta.json", lambda m: m.update(kind="episodes")),
                     "kind 'episodes' was edited: the directory holds a conversion"),
     "meta garbage": (lambda d: (d / "meta.json").write_text("[1, 2"), "meta.json: not JSON"),
+    "llara json edited": (lambda d: edit_llara_answer(d), "sample rotate-train-0000000_0 is not the conversion's"),
+    "foreign file in llara": (lambda d: (d / "llara" / "notes.txt").write_text("x"),
+                              "llara: notes.txt is not part of the export"),
+    "foreign image in internvl": (lambda d: (d / "internvl" / "images" / "x.png").write_bytes(b"x"),
+                                  "internvl: images/x.png is not part of the export"),
+    "foreign file at the root": (lambda d: (d / "notes.txt").write_text("x"),
+                                 "notes.txt: not written by vimagen convert"),
+    "card deleted": (lambda d: (d / "README.md").unlink(), "README.md: the dataset card is missing"),
+    "source_sha256 edited": (lambda d: edit_json(d / "meta.json", lambda m: m["outputs"][
+        "rotate-train-00000.parquet"].update(source_sha256="0" * 64)), "another SHA-256 than its inputs"),
+    "inputs edited": (lambda d: edit_json(d / "meta.json", lambda m: m["inputs"].update(
+        {"rotate-train-00000.parquet": "0" * 64})), "another SHA-256 than its inputs"),
 }
+
+
+def edit_llara_answer(d) -> None:
+    edit_json(d / "llara" / "d-inbc.json", lambda entries: entries[0]["conversations"][1].update(
+        value="Step 1: Pick up the object at <b>(0.100, 0.100)</b>, then place it at <b>(0.200, 0.200)</b>."))
 
 
 @pytest.mark.parametrize("corruption", sorted(CONVERSION_CORRUPTIONS))
@@ -409,6 +454,8 @@ def test_validate_catches_each_corruption_of_a_conversion(conversion, copy, corr
     plant(out)
     problems = validate(out)
     assert any(message in p for p in problems), (message, problems)
+    line = next(p for p in problems if message in p)
+    assert "\n" not in line and FIXES.get(corruption, "") in line, line
     result = invoke("validate", out)
     assert result.exit_code == 1 and "Traceback" not in result.output, result.output
 

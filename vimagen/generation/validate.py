@@ -74,7 +74,10 @@ def validate(path: str | Path) -> list[str]:
         problems.append(f"{path} is being written by a running vimagen generate; validate it when that run ends")
     foreign = set(foreign_entries(path, manifest))
     problems += [f"{p.name}: not written by vimagen; move it out of the dataset (a resume refuses a directory "
-                 f"holding it)" for p in sorted(foreign) if p.suffix != ".parquet"]
+                 f"holding it)" for p in sorted(foreign) if p.suffix != ".parquet" and not p.is_symlink()]
+    problems += [f"{p.name}: a symbolic link, not a file vimagen wrote (a resume refuses it); replace it by a copy "
+                 f"of the file it points to, or remove it and run the generate command again to regenerate it"
+                 for p in sorted(foreign) if p.is_symlink()]
     if not busy:
         problems += [f"{p.name}: temporary file left by an interrupted run; run the same command again to finish"
                      for p in sorted(path.iterdir()) if is_temporary(p.name) and p not in foreign]
@@ -153,7 +156,20 @@ def _check_manifest(path: Path, manifest: Manifest, planned: dict[str, WorkUnit]
     if not manifest.complete:
         out.append(f"incomplete: {len(manifest.units)} of {manifest.units_planned} units done; run "
                    f"`{manifest.command}` again to finish it")
+    written = _written_complete(path)
+    if written is not None and written != manifest.complete:
+        out.append(f"manifest.json: says \"complete\": {json.dumps(written)} but lists {len(manifest.units)} of "
+                   f"{manifest.units_planned} planned units (the file was edited); run `{manifest.command}` again "
+                   f"to rewrite it")
     return out
+
+
+def _written_complete(path: Path):
+    """The "complete" flag as manifest.json holds it (the manifest computes its own from its units)."""
+    try:
+        return json.loads((path / MANIFEST).read_text()).get("complete")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def _check_seeds(name: str, rec: UnitRecord, seeds: list[int]) -> list[str]:
@@ -242,6 +258,10 @@ def check_row(row: dict, unit: WorkUnit | None, config: dict | None) -> list[str
             out.append(f"seed {row['seed']} is outside its unit's block {unit.first_seed}..")
     if config is not None and json.loads(row["config"]) != config:
         out.append("config column differs from manifest.json's options")
+    if config is not None and row["generator_version"] != config.get("generator_version"):
+        out.append(f"generator_version {row['generator_version']!r} is not the {config.get('generator_version')!r} "
+                   f"of manifest.json's options (the shard was edited); remove the shard and run the generate "
+                   f"command again to regenerate it")
     if not row["success"]:
         out.append("recorded episode is not a success")
     obs, actions = row["observations"], row["actions"]
