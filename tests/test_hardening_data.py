@@ -22,7 +22,12 @@ GENERATE = ["generate", "--tasks", "rotate,visual_manipulation", "--n", "4", "--
 
 
 def invoke(*args):
-    return runner.invoke(app, [str(a) for a in args])
+    """The CLI in this process. A conversion here runs in this process too (--workers 1 unless told): what these
+    tests prove does not depend on worker processes (test_converters and test_convert_kill run a pool)."""
+    args = [str(a) for a in args]
+    if args[0] == "convert" and "--workers" not in args:
+        args += ["--workers", "1"]
+    return runner.invoke(app, args)
 
 
 def one_line_error(result, text: str, code: int = 2) -> str:
