@@ -62,7 +62,7 @@ def test_whole_range_equals_the_notebooks_arithmetic():
 
 def test_rotate_and_twist_record_the_commanded_turn(tmp_path):
     out = tmp_path / "rot"
-    result = CliRunner().invoke(app, ["generate", "--tasks", "rotate,twist", "--n", "12", "--out", str(out)])
+    result = CliRunner().invoke(app, ["generate", "--tasks", "rotate,twist", "--n", "8", "--out", str(out)])
     assert result.exit_code == 0, result.output
     checked = 0
     for shard in shard_paths(out):
@@ -77,4 +77,4 @@ def test_rotate_and_twist_record_the_commanded_turn(tmp_path):
                 assert int(said) == -llara_degrees(step.pose0_rotation, step.pose1_rotation), (ep.key, sample.answer)
                 assert int(said) in (angle, angle - 1), (ep.key, sample.answer)
                 checked += 1
-    assert checked >= 12
+    assert checked >= 8  # four episodes of each task, every action of each

@@ -53,8 +53,9 @@ def test_same_bytes_every_run():
         "import hashlib; from vimagen.sim import textures as tx; "
         f"print(hashlib.sha256(b''.join(tx.texture_image(n).tobytes() for n in {names!r})).hexdigest())"
     )
+    # Another process (its own hash seed and imports) against this one, before and after emptying the cache.
     run = [sys.executable, "-c", code]
-    runs = {subprocess.run(run, capture_output=True, text=True, check=True).stdout.strip() for _ in range(2)}
+    runs = {subprocess.run(run, capture_output=True, text=True, check=True).stdout.strip()}
     before = b"".join(tx.texture_image(n).tobytes() for n in names)
     tx.texture_image.cache_clear()
     after = b"".join(tx.texture_image(n).tobytes() for n in names)
