@@ -552,6 +552,44 @@ def test_show_writes_what_the_name_says(name, magic, ds, tmp_path):
     no_temporaries(tmp_path)
 
 
+def test_show_by_task_and_seed_draws_that_episode(ds, tmp_path):
+    from vimagen.dataset import iter_episodes
+
+    rows = list(iter_episodes(ds, columns=["episode_id", "task", "seed"]))
+    for index, row in enumerate(rows):
+        by_index, by_seed = tmp_path / f"i{index}.png", tmp_path / f"s{index}.png"
+        assert invoke("show", ds, "--episode", index, "--out", by_index).exit_code == 0
+        result = invoke("show", ds, "--task", row["task"], "--seed", row["seed"], "--out", by_seed)
+        assert result.exit_code == 0 and row["episode_id"] in result.stdout, result.output
+        assert by_seed.read_bytes() == by_index.read_bytes()
+    one_line(invoke("show", ds, "--task", "rotate", "--seed", 999, "--out", tmp_path / "x.png"), 2,
+             "no episode of rotate seed 999", str(rows[0]["seed"]))
+    one_line(invoke("show", ds, "--task", "twist", "--seed", 0, "--out", tmp_path / "x.png"), 2,
+             "no episode of task 'twist'")
+    one_line(invoke("show", ds, "--task", "rotate", "--out", tmp_path / "x.png"), 2, "--task and --seed go together")
+    one_line(invoke("show", ds, "--episode", 0, "--task", "rotate", "--seed", 0, "--out", tmp_path / "x.png"), 2,
+             "not both")
+    one_line(invoke("show", ds, "--partition", "L1", "--out", tmp_path / "x.png"), 2, "--partition applies")
+    one_line(invoke("show", ds, "--task", "rotate", "--seed", 0, "--partition", "L9", "--out", tmp_path / "x.png"),
+             2, "unknown partition")
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_show_draws_a_legend_and_the_rotation(ds):
+    import json
+
+    from vimagen.dataset import iter_episodes
+    from vimagen.show import contact_sheet, legend, rotation_degrees
+
+    row = next(r for r in iter_episodes(ds) if r["task"] == "rotate")
+    angle = json.loads(row["task_info"])["angle_in_degree"]
+    assert abs(rotation_degrees(row["actions"][0])) == angle  # the turn the prompt asks for, on the sheet
+    sheet = contact_sheet(row)
+    band = legend(sheet.shape[1], "suction")
+    assert any((sheet[y: y + len(band)] == band).all() for y in range(sheet.shape[0] - len(band)))
+    assert not (legend(sheet.shape[1], "spatula") == band).all()  # sweep start / end, no rotation
+
+
 def test_show_refuses_an_unknown_image_suffix(ds, tmp_path):
     one_line(invoke("show", ds, "--out", tmp_path / "sheet.gif"), 2, ".png or .jpg")
 
@@ -602,12 +640,25 @@ def test_tasks_json_and_plain_output_in_a_pipe():
         assert line.startswith(r["task"] + "\t") and line.endswith(r["template"])
 
 
-def _started(proc, path: Path, timeout: float = 120) -> None:
+def _writing(proc, path: Path, workers: int, timeout: float = 900) -> set[int]:
+    """Wait until a shard is finished and each of `workers` processes is writing one (its temporary shard is named
+    by its pid): every worker then has its world and its SIGTERM handler, the state a stop must unwind. Returns
+    those pids. The timeout only keeps a broken run from hanging the suite; the wait is for that state."""
+    writers: set[int] = set()
     t0 = time.time()
-    while not list(path.glob("*.parquet")):
+    while len(writers) < workers or not list(path.glob("*.parquet")):
         assert proc.poll() is None, proc.communicate()
-        assert time.time() - t0 < timeout
-        time.sleep(0.2)
+        assert time.time() - t0 < timeout, (writers, listing(path) if path.exists() else None)
+        writers |= {int(p.name.rsplit("-", 1)[1]) for p in path.glob(".*.parquet.tmp-*")}
+        time.sleep(0.02)
+    return writers
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ", 1)[1][0] == "Z"  # a zombie has stopped too
+    except (FileNotFoundError, ProcessLookupError):
+        return True
 
 
 @pytest.mark.parametrize("workers", [1, 2])
@@ -618,11 +669,13 @@ def test_sigterm_stops_workers_and_says_resume(workers, tmp_path):
     proc = subprocess.Popen([str(c) for c in cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONWARNINGS": "default"})
     try:
-        _started(proc, out)
+        writers = _writing(proc, out, workers)
+        assert (proc.pid in writers) == (workers == 1)  # one worker runs in the process itself
         proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=300)
     finally:
         proc.kill()
+    assert all(_gone(pid) for pid in writers), writers
     assert proc.returncode == 128 + signal.SIGTERM, err
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and "stopped" in lines[0] and "run the same command again to resume" in lines[0], err

@@ -22,7 +22,12 @@ GENERATE = ["generate", "--tasks", "rotate,visual_manipulation", "--n", "4", "--
 
 
 def invoke(*args):
-    return runner.invoke(app, [str(a) for a in args])
+    """The CLI in this process. A conversion here runs in this process too (--workers 1 unless told): what these
+    tests prove does not depend on worker processes (test_converters and test_convert_kill run a pool)."""
+    args = [str(a) for a in args]
+    if args[0] == "convert" and "--workers" not in args:
+        args += ["--workers", "1"]
+    return runner.invoke(app, args)
 
 
 def one_line_error(result, text: str, code: int = 2) -> str:
@@ -135,6 +140,43 @@ def test_source_without_manifest_or_with_a_changed_shard_is_refused(source, copy
     line = one_line_error(invoke("convert", src, "--format", "d-inbc", "--out", tmp_path / "d"), name)
     assert "SHA-256" in line and "regenerate" in line
     assert not (tmp_path / "d").exists()
+
+
+def rewrite_shard(path, name: str, change) -> None:
+    """Rewrite shard `name` of dataset `path` with `change(rows)` applied, and fix its size and SHA-256 in the
+    manifest: an edit that hashes alone cannot see."""
+    import pyarrow as pa
+
+    shard = path / name
+    table = pq.read_table(shard)
+    rows = table.to_pylist()
+    change(rows)
+    pq.write_table(pa.Table.from_pylist(rows, schema=table.schema), shard)
+    edit_json(path / "manifest.json", lambda m: m["units"][name].update(
+        bytes=shard.stat().st_size, sha256=hashlib.sha256(shard.read_bytes()).hexdigest()))
+
+
+def test_convert_of_a_manifest_planning_more_shards_is_one_line(source, copy, tmp_path):
+    import shlex
+
+    src = copy(source)
+    edit_json(src / "manifest.json", lambda m: m.update(units_planned=m["units_planned"] + 1))
+    line = one_line_error(invoke("convert", src, "--format", "d-inbc", "--out", tmp_path / "c"), "plans 5 shards")
+    assert "was edited" in line and "vimagen generate" in line and not (tmp_path / "c").exists()
+    command = shlex.split(line.split("`")[1])[1:]  # the fix it names: the generation's own command resumes it
+    assert invoke(*command, "--out", src).exit_code == 0
+    assert load_manifest(src).units_planned == 4 and validate(src) == []
+
+
+def test_convert_of_a_nan_action_names_the_episode_and_writes_nothing(source, copy, tmp_path):
+    src = copy(source)
+    name = sorted(shards(src))[0]
+    rewrite_shard(src, name, lambda rows: rows[0]["actions"][0].update(pose1_position=[0.5, float("nan")]))
+    episode = pq.read_table(src / name, columns=["episode_id"]).column(0)[0].as_py()
+    line = one_line_error(invoke("convert", src, "--format", "d-inbc", "--out", tmp_path / "c"), episode)
+    assert "pose1_position" in line and "not finite" in line and "vimagen generate" in line
+    assert not (tmp_path / "c").exists()
+    assert any("pose1_position" in p and "not a finite number" in p for p in validate(src)), validate(src)
 
 
 def test_export_vima_refuses_an_incomplete_source(source, copy, tmp_path):
@@ -328,7 +370,33 @@ GENERATION_CORRUPTIONS = {
                 "manifest.json says 99"),
     "same-size bit flip": (lambda d: flip_a_byte(d / "rotate-train-00000.parquet"), "its SHA-256 is not the one"),
     "foreign file": (lambda d: (d / "notes.txt").write_text("x"), "notes.txt: not written by vimagen"),
+    "generator_version edited, hashes fixed up": (lambda d: rewrite_shard(
+        d, "rotate-train-00000.parquet", lambda rows: rows[0].update(generator_version="vimagen-9.9")),
+        "generator_version 'vimagen-9.9' is not the"),
+    "complete false on a finished dataset": (lambda d: edit_json(d / "manifest.json", lambda m: m.update(
+        complete=False)), 'says "complete": false but lists 4 of 4'),
+    "shard replaced by a symlink to identical bytes": (lambda d: symlink_shard(d, "rotate-train-00000.parquet"),
+                                                       "rotate-train-00000.parquet: a symbolic link"),
 }
+FIXES = {  # the fix the problem line names, for the corruptions that hashes alone cannot see
+    "generator_version edited, hashes fixed up": "remove the shard and run the generate command again",
+    "complete false on a finished dataset": "again to rewrite it",
+    "shard replaced by a symlink to identical bytes": "replace it by a copy of the file it points to",
+    "llara json edited": "remove llara/ and run the same `vimagen convert --export llara` again",
+    "foreign file in llara": "move it out",
+    "foreign image in internvl": "move it out",
+    "foreign file at the root": "move it out of the conversion",
+    "card deleted": "again to rewrite it",
+    "source_sha256 edited": "run the same `vimagen convert` again",
+    "inputs edited": "run the same `vimagen convert` again",
+}
+
+
+def symlink_shard(d, name: str) -> None:
+    target = d.parent / f"kept-{name}"
+    shutil.copy(d / name, target)
+    (d / name).unlink()
+    (d / name).symlink_to(target)
 
 
 @pytest.mark.parametrize("corruption", sorted(GENERATION_CORRUPTIONS))
@@ -338,6 +406,8 @@ def test_validate_catches_each_corruption_of_a_generation(source, copy, corrupti
     plant(out)
     problems = validate(out)
     assert any(message in p for p in problems), (message, problems)
+    line = next(p for p in problems if message in p)
+    assert "\n" not in line and FIXES.get(corruption, "") in line, line
     result = invoke("validate", out)
     assert result.exit_code == 1 and "Traceback" not in result.output, result.output
 
@@ -362,7 +432,24 @@ CONVERSION_CORRUPTIONS = {
     "kind edited": (lambda d: edit_json(d / "meta.json", lambda m: m.update(kind="episodes")),
                     "kind 'episodes' was edited: the directory holds a conversion"),
     "meta garbage": (lambda d: (d / "meta.json").write_text("[1, 2"), "meta.json: not JSON"),
+    "llara json edited": (lambda d: edit_llara_answer(d), "sample rotate-train-0000000_0 is not the conversion's"),
+    "foreign file in llara": (lambda d: (d / "llara" / "notes.txt").write_text("x"),
+                              "llara: notes.txt is not part of the export"),
+    "foreign image in internvl": (lambda d: (d / "internvl" / "images" / "x.png").write_bytes(b"x"),
+                                  "internvl: images/x.png is not part of the export"),
+    "foreign file at the root": (lambda d: (d / "notes.txt").write_text("x"),
+                                 "notes.txt: not written by vimagen convert"),
+    "card deleted": (lambda d: (d / "README.md").unlink(), "README.md: the dataset card is missing"),
+    "source_sha256 edited": (lambda d: edit_json(d / "meta.json", lambda m: m["outputs"][
+        "rotate-train-00000.parquet"].update(source_sha256="0" * 64)), "another SHA-256 than its inputs"),
+    "inputs edited": (lambda d: edit_json(d / "meta.json", lambda m: m["inputs"].update(
+        {"rotate-train-00000.parquet": "0" * 64})), "another SHA-256 than its inputs"),
 }
+
+
+def edit_llara_answer(d) -> None:
+    edit_json(d / "llara" / "d-inbc.json", lambda entries: entries[0]["conversations"][1].update(
+        value="Step 1: Pick up the object at <b>(0.100, 0.100)</b>, then place it at <b>(0.200, 0.200)</b>."))
 
 
 @pytest.mark.parametrize("corruption", sorted(CONVERSION_CORRUPTIONS))
@@ -372,6 +459,8 @@ def test_validate_catches_each_corruption_of_a_conversion(conversion, copy, corr
     plant(out)
     problems = validate(out)
     assert any(message in p for p in problems), (message, problems)
+    line = next(p for p in problems if message in p)
+    assert "\n" not in line and FIXES.get(corruption, "") in line, line
     result = invoke("validate", out)
     assert result.exit_code == 1 and "Traceback" not in result.output, result.output
 

@@ -8,6 +8,7 @@ A directory whose meta.json says `"kind": "conversations"` is a converted datase
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -73,7 +74,10 @@ def validate(path: str | Path) -> list[str]:
         problems.append(f"{path} is being written by a running vimagen generate; validate it when that run ends")
     foreign = set(foreign_entries(path, manifest))
     problems += [f"{p.name}: not written by vimagen; move it out of the dataset (a resume refuses a directory "
-                 f"holding it)" for p in sorted(foreign) if p.suffix != ".parquet"]
+                 f"holding it)" for p in sorted(foreign) if p.suffix != ".parquet" and not p.is_symlink()]
+    problems += [f"{p.name}: a symbolic link, not a file vimagen wrote (a resume refuses it); replace it by a copy "
+                 f"of the file it points to, or remove it and run the generate command again to regenerate it"
+                 for p in sorted(foreign) if p.is_symlink()]
     if not busy:
         problems += [f"{p.name}: temporary file left by an interrupted run; run the same command again to finish"
                      for p in sorted(path.iterdir()) if is_temporary(p.name) and p not in foreign]
@@ -152,7 +156,20 @@ def _check_manifest(path: Path, manifest: Manifest, planned: dict[str, WorkUnit]
     if not manifest.complete:
         out.append(f"incomplete: {len(manifest.units)} of {manifest.units_planned} units done; run "
                    f"`{manifest.command}` again to finish it")
+    written = _written_complete(path)
+    if written is not None and written != manifest.complete:
+        out.append(f"manifest.json: says \"complete\": {json.dumps(written)} but lists {len(manifest.units)} of "
+                   f"{manifest.units_planned} planned units (the file was edited); run `{manifest.command}` again "
+                   f"to rewrite it")
     return out
+
+
+def _written_complete(path: Path):
+    """The "complete" flag as manifest.json holds it (the manifest computes its own from its units)."""
+    try:
+        return json.loads((path / MANIFEST).read_text()).get("complete")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def _check_seeds(name: str, rec: UnitRecord, seeds: list[int]) -> list[str]:
@@ -241,6 +258,10 @@ def check_row(row: dict, unit: WorkUnit | None, config: dict | None) -> list[str
             out.append(f"seed {row['seed']} is outside its unit's block {unit.first_seed}..")
     if config is not None and json.loads(row["config"]) != config:
         out.append("config column differs from manifest.json's options")
+    if config is not None and row["generator_version"] != config.get("generator_version"):
+        out.append(f"generator_version {row['generator_version']!r} is not the {config.get('generator_version')!r} "
+                   f"of manifest.json's options (the shard was edited); remove the shard and run the generate "
+                   f"command again to regenerate it")
     if not row["success"]:
         out.append("recorded episode is not a success")
     obs, actions = row["observations"], row["actions"]
@@ -256,7 +277,9 @@ def check_row(row: dict, unit: WorkUnit | None, config: dict | None) -> list[str
     for i, a in enumerate(actions):
         for pose in ("pose0_position", "pose1_position"):
             x, y = a[pose]
-            if not (X_BOUNDS[0] - _EPS <= x <= X_BOUNDS[1] + _EPS
+            if not (math.isfinite(x) and math.isfinite(y)):
+                out.append(f"action {i} {pose} ({x}, {y}) is not a finite number")
+            elif not (X_BOUNDS[0] - _EPS <= x <= X_BOUNDS[1] + _EPS
                     and Y_BOUNDS[0] - _EPS <= y <= Y_BOUNDS[1] + _EPS):
                 out.append(f"action {i} {pose} ({x:.3f}, {y:.3f}) is outside the workspace")
         if a["obj_id"] != -1 and a["obj_id"] not in ids:
