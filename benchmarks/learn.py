@@ -31,7 +31,7 @@ HELD_OUT_SEED = 100_000  # train-partition seeds far from the training blocks (0
 # Chosen by measurement on the 2-core CPU machine (the runs are in the closing note of the learning-loop issue).
 DEFAULTS = dict(
     preset="small", episodes_per_task=1000, sets="d-inbc,obj_loc", batch=32, lr=3e-3, warmup=0.03,
-    train_minutes=60.0, max_steps=4500, grounding_weight=0.0, eval_every=1000, eval_episodes=20, loop_episodes=2,
+    train_minutes=90.0, max_steps=5000, grounding_weight=1.0, eval_every=1000, eval_episodes=20, loop_episodes=2,
 )
 
 
