@@ -255,7 +255,7 @@ def make_model(
     tmp = temp_name(out)  # hidden and this process's own: complete or absent, never a user's X.tmp
     try:
         tmp.mkdir()
-        model.save_pretrained(tmp)
+        _save_quietly(model, tmp)
         save_processor(tmp, tokenizer, image_processor(size.image_size), config.image_seq_length)
         if out.exists():
             out.rmdir()
@@ -270,3 +270,16 @@ def make_tiny(out: str | Path, data: str | Path | None = None, seed: int = 0, im
     from dataclasses import replace
 
     return make_model(out, replace(PRESETS["tiny"], image_size=image_size), data, seed)
+
+
+def _save_quietly(model, path: Path) -> None:
+    """save_pretrained without transformers' "Writing model shards" bar on stderr (a command's stderr is for errors)."""
+    from transformers.utils import logging
+
+    was = logging.is_progress_bar_enabled()
+    logging.disable_progress_bar()
+    try:
+        model.save_pretrained(path)
+    finally:
+        if was:
+            logging.enable_progress_bar()

@@ -213,10 +213,11 @@ def _cli(args, cwd, **kwargs):
                             start_new_session=True, **kwargs)
 
 
-def test_a_worker_that_calls_os_exit_is_one_line_and_leaves_no_temporaries(tmp_path):
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_worker_that_calls_os_exit_is_one_line_and_leaves_no_temporaries(workers, tmp_path):
     (tmp_path / "dies.py").write_text("import os\ndef f(request):\n    os._exit(7)\n")
     proc = _cli([*EVAL[:2], "dies:f", "--partitions", "L1", "--tasks", "rotate,visual_manipulation", "--episodes", 2,
-                 "--workers", 2, "--out", "e"], tmp_path)
+                 "--workers", workers, "--out", "e"], tmp_path)
     _, stderr = proc.communicate(timeout=300)
     lines = [ln for ln in stderr.splitlines() if ln.strip()]
     assert proc.returncode == 1 and len(lines) == 1 and "a worker process died" in lines[0], stderr

@@ -232,6 +232,20 @@ def test_disk_full_in_convert_is_one_line_and_resumes(ds, tmp_path, monkeypatch)
     assert result.exit_code == 0, result.output
 
 
+@pytest.mark.parametrize("command", ["eval", "sweep"])
+def test_disk_full_in_eval_and_sweep_is_one_line_and_resumes(command, tmp_path, monkeypatch):
+    out = tmp_path / command
+    args = [command, "--policy", "oracle", "--partitions", "L1", "--tasks", "rotate", "--workers", 1, "--out", out]
+    args += ["--episodes", 2] if command == "eval" else ["--episodes", 1, "--levels", "0,0.5"]
+    with monkeypatch.context() as m:
+        disk_full_after(m, 0)
+        one_line(invoke(*args), 1, "no space left")
+    no_temporaries(out)
+    result = invoke(*args)
+    assert result.exit_code == 0, result.output
+    no_temporaries(out)
+
+
 @pytest.mark.parametrize("target", ["vima", "llara"])
 def test_disk_full_in_export_is_one_line_and_leaves_nothing(target, ds, conv, tmp_path, monkeypatch):
     import converters.export

@@ -6,6 +6,7 @@ import fcntl
 import hashlib
 import json
 import os
+import shlex
 import shutil
 
 import pyarrow.parquet as pq
@@ -410,6 +411,33 @@ def test_validate_catches_each_corruption_of_a_generation(source, copy, corrupti
     assert "\n" not in line and FIXES.get(corruption, "") in line, line
     result = invoke("validate", out)
     assert result.exit_code == 1 and "Traceback" not in result.output, result.output
+
+
+def swap_two_front_images(rows) -> None:
+    """The first episode's two front views exchanged: every image stays a valid PNG of the right size."""
+    obs = rows[0]["observations"]
+    obs[0]["rgb_front"], obs[1]["rgb_front"] = obs[1]["rgb_front"], obs[0]["rgb_front"]
+
+
+def test_validate_replay_catches_a_swapped_image_whose_hashes_were_fixed_up(source, copy):
+    out = copy(source)
+    name = "rotate-train-00000.parquet"
+    rewrite_shard(out, name, swap_two_front_images)
+    assert not [p for p in validate(out) if name in p]  # every check of its own passes: only a replay sees it
+    problems = validate(out, replay=1)  # the first shard of the spread
+    assert len(problems) == 1 and name in problems[0] and "replay of their seeds" in problems[0], problems
+    assert "delete it and run `vimagen generate" in problems[0]
+    result = invoke("validate", out, "--replay", 100)
+    assert result.exit_code == 1 and "Traceback" not in result.output, result.output
+    (out / name).unlink()  # the fix it names: delete the shard, and the generate command's resume regenerates it
+    command = shlex.split(problems[0].split("`")[1])[1:]
+    assert invoke(*command, "--out", out, "--workers", 1).exit_code == 0
+    assert validate(out, replay=100) == [] and shards(out) == shards(source)
+
+
+def test_validate_replay_of_a_sound_dataset_and_a_bad_count(source):
+    assert validate(source, replay=100) == []
+    one_line_error(invoke("validate", source, "--replay", -1), "--replay must be >= 0")
 
 
 def delete_first_image(d) -> None:

@@ -243,7 +243,12 @@ def stats(dataset: Path = typer.Argument(..., help="A generated dataset director
 
 @app.command()
 @one_line_errors()
-def validate(dataset: Path = typer.Argument(..., help="A generated (or converted) dataset directory.")) -> None:
+def validate(
+    dataset: Path = typer.Argument(..., help="A generated (or converted) dataset directory."),
+    replay: int = typer.Option(0, help="Also generate this many shards again from their seeds (spread over the "
+                               "dataset; a large number means all) and compare their bytes: finds edited content "
+                               "whose hashes were fixed up. A shard costs what generating it did."),
+) -> None:
     """Check every shard (schema, images, T+1 observations, actions in the workspace) and the manifest."""
     from vimagen.generation.generate import is_busy
     from vimagen.generation.validate import validate as check
@@ -256,8 +261,10 @@ def validate(dataset: Path = typer.Argument(..., help="A generated (or converted
     if is_busy(dataset):
         fail(f"{dataset} is being written by a running vimagen command (it holds the output's lock); validate "
              f"it once that run has ended", code=1)
+    if replay < 0:
+        fail(f"--replay must be >= 0 (got {replay}): the number of shards to generate again and compare")
     with silenced(2):  # libpng prints its own "libpng error:" lines; every problem is reported below
-        problems = check(dataset)
+        problems = check(dataset, replay=replay)
     for problem in problems:
         err_console.print(problem, highlight=False, soft_wrap=True, markup=False)
     if problems:

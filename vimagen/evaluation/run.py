@@ -464,11 +464,14 @@ def run_eval(out: str | Path, config: EvalConfig, workers: int = 1, policy_optio
         if getattr(config, key):
             policy_options[key] = getattr(config, key)
     units = plan(config, unit_size)
-    from vimagen.evaluation.policies import check_policy, load_policy
+    from vimagen.evaluation.policies import POLICIES, check_policy, load_policy, split_spec
 
     policy = None
     check_policy(config.policy, **policy_options)  # before any output: a bad policy leaves nothing
-    if workers <= 1 and backend == "local":
+    # A `module:callable` policy is the user's code: it runs in a spawned worker even with one, so an os._exit or a
+    # crash in it is a one-line error with the temporaries removed, not a silent end of this process.
+    contained = split_spec(config.policy)[0] not in POLICIES
+    if workers <= 1 and backend == "local" and not contained:
         policy = load_policy(config.policy, **policy_options)
     if out.exists() and not out.is_dir():
         raise EvalError(f"--out {out} is a file; give a directory")
@@ -493,7 +496,7 @@ def run_eval(out: str | Path, config: EvalConfig, workers: int = 1, policy_optio
 
         if todo and backend == "ray":
             _run_ray(todo, out, config, workers, ray_address, policy_options, done, on_episode)
-        elif todo and (workers <= 1 or len(todo) == 1):
+        elif todo and (workers <= 1 or len(todo) == 1) and not contained:
             from vimagen.sim.world import World
 
             policy = policy or load_policy(config.policy, **policy_options)

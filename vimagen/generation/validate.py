@@ -35,8 +35,9 @@ MAX_PER_SHARD = 20  # problems listed per shard before "... and N more"
 _EPS = 1e-6
 
 
-def validate(path: str | Path) -> list[str]:
-    """Every problem of the dataset at `path`, one line each (empty: valid)."""
+def validate(path: str | Path, replay: int = 0) -> list[str]:
+    """Every problem of the dataset at `path`, one line each (empty: valid). `replay` shards (spread over the
+    dataset) are also generated again from their seeds and compared byte for byte (vimagen.generation.replay)."""
     path = Path(path)
     if not path.is_dir():
         return [f"{path} is not a directory"]
@@ -92,6 +93,10 @@ def validate(path: str | Path) -> list[str]:
         problems += _check_manifest(path, manifest, planned, found)
         if manifest.complete and not busy:
             problems += _check_meta(path, manifest, meta)
+        if replay and planned and not busy:
+            from vimagen.generation.replay import replay_problems
+
+            problems += replay_problems(path, Job.from_fingerprint(manifest.job), planned, replay)
     return problems
 
 
