@@ -518,3 +518,18 @@ def test_a_foreign_parquet_in_a_finished_source_is_not_converted(source, convers
     result = invoke("convert", src, "--format", "d-inbc", "--out", tmp_path / "c")
     assert result.exit_code == 0, result.output
     assert shards(tmp_path / "c") == shards(conversion)
+
+
+@pytest.mark.parametrize("field, value", [("episodes", 7), ("seeds_tried", 5), ("actions", 0)])
+def test_a_unit_record_edited_to_contradict_itself_is_refused_by_convert_and_regenerated_by_resume(
+        field, value, source, copy, tmp_path):
+    out = copy(source)
+    edit_json(out / "manifest.json", lambda m: first_unit(m).update({field: value}))
+    before = snapshot(out)
+    line = one_line_error(invoke("convert", out, "--format", "inbc", "--out", tmp_path / "conv"),
+                          "contradicts itself")
+    assert "run `vimagen generate" in line and not (tmp_path / "conv").exists() and snapshot(out) == before
+    command = shlex.split(line.split("`")[1])[1:]
+    result = invoke(*command, "--out", out, "--workers", 1)  # the fix it names: the resume regenerates that shard
+    assert result.exit_code == 0 and "oracle success 100.0%" in result.stdout, result.output
+    assert shards(out) == shards(source) and validate(out) == []

@@ -158,7 +158,9 @@ def open_source(dataset: str | Path, allow_partial: bool = False) -> Source:
     for name, rec in sorted(manifest.units.items()):
         shard = path / name
         why = None
-        if not shard.is_file():
+        if (wrong := rec.contradiction()) is not None:
+            why = f"has a {MANIFEST} record that contradicts itself ({wrong}: the file was edited)"
+        elif not shard.is_file():
             why = "is missing"
         elif shard.stat().st_size != rec.bytes:
             why = f"is damaged ({shard.stat().st_size} bytes, its manifest recorded {rec.bytes})"

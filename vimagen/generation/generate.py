@@ -352,8 +352,8 @@ def _tidy(out_dir: Path, manifest: Manifest) -> Manifest:
         if is_temporary(path.name):
             path.unlink()
     for name, rec in list(manifest.units.items()):
-        if not shard_intact(out_dir / name, rec):
-            del manifest.units[name]  # lost or altered since: generate it again
+        if rec.contradiction() or not shard_intact(out_dir / name, rec):
+            del manifest.units[name]  # lost or altered since (the shard or its record): generate it again
     for shard in out_dir.glob("*.parquet"):
         if shard.name not in manifest.units:
             shard.unlink()  # renamed into place just before a kill and never recorded, or altered since

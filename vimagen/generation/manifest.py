@@ -49,6 +49,17 @@ class UnitRecord:
     def from_dict(cls, d: dict) -> "UnitRecord":
         return cls(**{**d, "failures": [Failure(**f) for f in d["failures"]]})
 
+    def contradiction(self) -> str | None:
+        """What in this record cannot be true of any unit generate finished (its counts were edited), or None."""
+        if min(self.episodes, self.actions, self.seeds_tried) < 0:
+            return "a negative count"
+        if self.seeds_tried != self.episodes + len(self.failures):
+            return (f"{self.episodes} episodes and {len(self.failures)} failed seeds, but {self.seeds_tried} seeds "
+                    f"tried")
+        if self.actions < self.episodes:
+            return f"{self.actions} actions for {self.episodes} episodes"
+        return None
+
 
 @dataclass
 class Manifest:
