@@ -197,12 +197,36 @@ class WorkerDied(RunFailed):
     """A worker process ended without finishing its unit (the policy called os._exit, the simulator crashed)."""
 
 
-def _worker_init(events, parent: int) -> None:
-    """Ctrl-C is the parent's to handle (it stops the workers), and a worker dies with its parent."""
+def share_cores(workers: int) -> int:
+    """Give this worker process its share of the cores for a model policy's math: torch (and OpenMP) start one
+    thread per core in every process, and `workers` processes spinning that many threads each on the same cores
+    run a small model 60x slower than one thread each (measured: 64 generated tokens 13 s against 0.2 s). An
+    OMP_NUM_THREADS the user set is kept. Returns the threads per worker."""
+    import sys
+
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    threads = max(1, cores // max(workers, 1))
+    if "OMP_NUM_THREADS" in os.environ:
+        return threads
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, str(threads))  # read by torch and the BLAS libraries when they load
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(threads)
+    return threads
+
+
+def _worker_init(events, parent: int, workers: int = 1) -> None:
+    """Ctrl-C is the parent's to handle (it stops the workers), a worker dies with its parent, and it takes its
+    share of the cores (share_cores)."""
     from vimagen.generation.workers import _die_with_parent
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent(parent)
+    share_cores(workers)
     _WORKER["events"] = events  # each finished episode's success goes to the parent's progress display
 
 
@@ -226,8 +250,9 @@ def _run_pool(todo: list[EvalUnit], out: Path, config: EvalConfig, workers: int,
     # traceback while it is still importing (its initializer ignores it too, for good).
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     # A process pool that notices a dead worker (BrokenProcessPool) instead of waiting for it.
-    pool = ProcessPoolExecutor(min(workers, len(todo)), mp_context=context, initializer=_worker_init,
-                               initargs=(events, os.getpid()))
+    size = min(workers, len(todo))
+    pool = ProcessPoolExecutor(size, mp_context=context, initializer=_worker_init,
+                               initargs=(events, os.getpid(), size))
     try:
         try:
             futures = [pool.submit(_pool_unit, job) for job in jobs]  # spawns the workers
