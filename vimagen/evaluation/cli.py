@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -15,6 +16,30 @@ BACKEND_HELP = "local (worker processes) or ray (Ray tasks, one unit of seeds ea
 RAY_ADDRESS_HELP = "Ray cluster to run on, host:port or ray://host:port (default: start a local Ray)."
 POLICY_HELP = ("oracle, detector-oracle, openai:URL (an OpenAI-compatible server, with --model), "
                "litevlp:CHECKPOINT, or package.module:callable (your own `fn(request) -> str`).")
+
+
+# The options eval and sweep share, declared once (typer reads the Option from the annotation).
+Policy = Annotated[str, typer.Option("--policy", help=POLICY_HELP)]
+Format = Annotated[str, typer.Option("--format", help=FORMAT_HELP)]
+OUT_HELP = "Output directory; the same command again resumes it."
+NoiseOn = Annotated[str, typer.Option(help="Which descriptions the noise degrades.")]
+Model = Annotated[str, typer.Option(help="openai: the served model's name (default: the server's first).")]
+MaxSteps = Annotated[int, typer.Option(help="At most this many actions per episode (LLaRA: 8).")]
+Workers = Annotated[int, typer.Option(help="Processes, each with its own policy and world; with --backend ray, the "
+                                           "CPUs of the local Ray it starts.")]
+Backend = Annotated[str, typer.Option(help=BACKEND_HELP)]
+RayAddress = Annotated[str, typer.Option(help=RAY_ADDRESS_HELP)]
+Seed = Annotated[int, typer.Option(help="Seed handed to the policy factory (for policies that sample).")]
+Timeout = Annotated[float, typer.Option(help="Seconds per request (openai: per try, then retried; module:callable: "
+                                             "then that episode's policy error).")]
+Retries = Annotated[int, typer.Option(help=f"openai: retries of a failed request (at most {MAX_RETRIES}).")]
+MaxTokens = Annotated[int, typer.Option(help="openai / litevlp: at most this many answer tokens (default 256 / 384).")]
+SystemPrompt = Annotated[str, typer.Option(help="openai: a system message sent before every request (default: none, "
+                                                "as LLaRA and LiteVLP train).")]
+ApiKey = Annotated[str, typer.Option(envvar="OPENAI_API_KEY", show_envvar=True,
+                                     help="openai: the server's API key (default: $OPENAI_API_KEY, else none).")]
+ForceFormat = Annotated[bool, typer.Option("--force-format", help=FORCE_HELP)]
+DEFAULT_WORKERS = min(2, os.cpu_count() or 1)
 
 
 def _fail(message: str, code: int = 2) -> None:
@@ -130,39 +155,35 @@ def _run(out: Path, config, workers: int, options: dict, label: str, backend: st
 
 
 def eval_command(
-    policy: str = typer.Option(..., "--policy", help=POLICY_HELP),
+    policy: Policy,
     partitions: str = typer.Option("L1,L2,L3,L4", help=PARTITIONS_HELP),
     episodes: int = typer.Option(20, help="Episodes per task and partition (seeds --first-seed, +1, ...)."),
     first_seed: int = typer.Option(200_000, "--first-seed", help="Seed of each task's first episode (LLaRA: 200000); "
                                    "another block checks a checkpoint on seeds it was not tuned on."),
     tasks: str = typer.Option("all", help="Comma list of tasks to evaluate (default: each partition's list)."),
-    format: str = typer.Option(None, "--format", help=FORMAT_HELP),
-    out: Path = typer.Option(..., "--out", help="Output directory; the same command again resumes it."),
-    model: str = typer.Option(None, help="openai: the served model's name (default: the server's first)."),
-    max_steps: int = typer.Option(8, help="At most this many actions per episode (LLaRA: 8)."),
+    format: Format = None,
+    out: Path = typer.Option(..., "--out", help=OUT_HELP),
+    model: Model = None,
+    max_steps: MaxSteps = 8,
     on_parse_error: str = typer.Option("fail", help="fail (the episode fails, recorded) or random (LLaRA's "
                                                     "random action; still counted)."),
     noise: str = typer.Option("", help="Detector noise, e.g. loc=0.5,drop=0.1 (kinds: loc, scale, drop, "
                                        "spurious, label)."),
-    noise_on: str = typer.Option("prompt,observations", help="Which descriptions the noise degrades."),
+    noise_on: NoiseOn = "prompt,observations",
     image_order: str = typer.Option(None, help="litevlp-m: collection or interleaved (default: as trained, else "
                                                "collection)."),
     max_history: int = typer.Option(None, help="litevlp-m: at most this many earlier observations (default: as "
                                                "trained, else 4)."),
-    force_format: bool = typer.Option(False, "--force-format", help=FORCE_HELP),
-    workers: int = typer.Option(min(2, os.cpu_count() or 1), help="Processes, each with its own policy and world; "
-                                "with --backend ray, the CPUs of the local Ray it starts."),
-    backend: str = typer.Option("local", help=BACKEND_HELP),
-    ray_address: str = typer.Option(None, help=RAY_ADDRESS_HELP),
-    seed: int = typer.Option(0, help="Seed handed to the policy factory (for policies that sample)."),
-    timeout: float = typer.Option(60.0, help="Seconds per request (openai: per try, then retried; "
-                                             "module:callable: then that episode's policy error)."),
-    retries: int = typer.Option(2, help=f"openai: retries of a failed request (at most {MAX_RETRIES})."),
-    max_tokens: int = typer.Option(None, help="openai / litevlp: at most this many answer tokens (default 256 / 384)."),
-    system_prompt: str = typer.Option("", help="openai: a system message sent before every request (default: "
-                                               "none, as LLaRA and LiteVLP train)."),
-    api_key: str = typer.Option(None, envvar="OPENAI_API_KEY", show_envvar=True,
-                                help="openai: the server's API key (default: $OPENAI_API_KEY, else none)."),
+    force_format: ForceFormat = False,
+    workers: Workers = DEFAULT_WORKERS,
+    backend: Backend = "local",
+    ray_address: RayAddress = None,
+    seed: Seed = 0,
+    timeout: Timeout = 60.0,
+    retries: Retries = 2,
+    max_tokens: MaxTokens = None,
+    system_prompt: SystemPrompt = "",
+    api_key: ApiKey = None,
 ) -> None:
     """Evaluate a policy in closed loop on the evaluation partitions: success per task and partition."""
     from detectors import NoiseError, parse_noise
@@ -205,33 +226,29 @@ def _all_policy_errors(summary) -> None:
 
 
 def sweep_command(
-    policy: str = typer.Option(..., "--policy", help=POLICY_HELP),
+    policy: Policy,
     noise_kind: str = typer.Option("loc", help="The noise kind to vary: loc, scale, drop, spurious or label."),
     levels: str = typer.Option("0,0.2,0.5,0.8", help="Comma list of levels (LiteVLP: 0.2, 0.5, 0.8)."),
     partitions: str = typer.Option("L1,L2,L3", help=PARTITIONS_HELP),
     episodes: int = typer.Option(20, help="Episodes per task, partition and level."),
     tasks: str = typer.Option("all", help="Comma list of tasks (default: each partition's list)."),
-    format: str = typer.Option(None, "--format", help=FORMAT_HELP),
-    out: Path = typer.Option(..., "--out", help="Output directory; the same command again resumes it."),
+    format: Format = None,
+    out: Path = typer.Option(..., "--out", help=OUT_HELP),
     noise: str = typer.Option("", help="Fixed noise of other kinds added to every cell, e.g. drop=0.1."),
-    noise_on: str = typer.Option("prompt,observations", help="Which descriptions the noise degrades."),
-    model: str = typer.Option(None, help="openai: the served model's name (default: the server's first)."),
-    max_steps: int = typer.Option(8, help="At most this many actions per episode (LLaRA: 8)."),
+    noise_on: NoiseOn = "prompt,observations",
+    model: Model = None,
+    max_steps: MaxSteps = 8,
     on_parse_error: str = typer.Option("fail", help="fail or random (LLaRA's random action)."),
-    workers: int = typer.Option(min(2, os.cpu_count() or 1), help="Processes, each with its own policy and world; "
-                                "with --backend ray, the CPUs of the local Ray it starts."),
-    backend: str = typer.Option("local", help=BACKEND_HELP),
-    ray_address: str = typer.Option(None, help=RAY_ADDRESS_HELP),
-    seed: int = typer.Option(0, help="Seed handed to the policy factory (for policies that sample)."),
-    timeout: float = typer.Option(60.0, help="Seconds per request (openai: per try, then retried; "
-                                             "module:callable: then that episode's policy error)."),
-    retries: int = typer.Option(2, help=f"openai: retries of a failed request (at most {MAX_RETRIES})."),
-    max_tokens: int = typer.Option(None, help="openai / litevlp: at most this many answer tokens (default 256 / 384)."),
-    system_prompt: str = typer.Option("", help="openai: a system message sent before every request (default: "
-                                               "none, as LLaRA and LiteVLP train)."),
-    api_key: str = typer.Option(None, envvar="OPENAI_API_KEY", show_envvar=True,
-                                help="openai: the server's API key (default: $OPENAI_API_KEY, else none)."),
-    force_format: bool = typer.Option(False, "--force-format", help=FORCE_HELP),
+    workers: Workers = DEFAULT_WORKERS,
+    backend: Backend = "local",
+    ray_address: RayAddress = None,
+    seed: Seed = 0,
+    timeout: Timeout = 60.0,
+    retries: Retries = 2,
+    max_tokens: MaxTokens = None,
+    system_prompt: SystemPrompt = "",
+    api_key: ApiKey = None,
+    force_format: ForceFormat = False,
 ) -> None:
     """Run the evaluation at every level of one noise kind: a success table (CSV, Markdown) and a plot."""
     from detectors import NoiseError, parse_noise
@@ -298,10 +315,13 @@ def sweep_command(
     for level in grid:
         t.add_column(f"{noise_kind}={level:g}", justify="right")
     first = result.summaries[grid[0]]
+    def cell(p: str, level: float) -> str:
+        summary = result.summaries[level]
+        text = f"{summary.mean(p):.1f} [{interval_text(*summary.pooled(p))}]"
+        return text if level == grid[0] else f"{text} drop {drop_text(drop(first.mean(p), summary.mean(p)))}"
+
     for p in first.partitions():
-        t.add_row(p, *(f"{result.summaries[lv].mean(p):.1f} [{interval_text(*result.summaries[lv].pooled(p))}]"
-                       + ("" if lv == grid[0] else f" drop {drop_text(drop(first.mean(p), result.summaries[lv].mean(p)))}")
-                       for lv in grid))
+        t.add_row(p, *(cell(p, lv) for lv in grid))
     console.print(t)
     pf = sum(s.total("parse_failures") for s in result.summaries.values())
     pe = sum(s.total("policy_errors") for s in result.summaries.values())
