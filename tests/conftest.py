@@ -28,3 +28,40 @@ def small_dataset(tmp_path_factory):
     result = CliRunner().invoke(app, ["generate", "--tasks", tasks, "--n", "8", "--out", str(out)])
     assert result.exit_code == 0, result.output
     return out
+
+
+# ------------------------------------------------------------------------ the trainer's tests (torch, transformers)
+@pytest.fixture(scope="module")
+def one_thread():
+    """Tiny models run faster on one thread, and the test machines are shared: a trainer test module marks itself
+    with `pytestmark = pytest.mark.usefixtures("one_thread")`."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def litevlp_m(small_dataset, tmp_path_factory):
+    """small_dataset converted to litevlp-m (history and goal images)."""
+    from converters.convert import ConvertOptions, convert_dataset
+
+    out = tmp_path_factory.mktemp("litevlp") / "m"
+    convert_dataset(small_dataset, out, ConvertOptions("litevlp-m"), workers=1)
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny(litevlp_m, tmp_path_factory):
+    """A random tiny LiteVLP with a tokenizer from litevlp_m. 112-pixel tiles: 16 tokens of 28x28 pixels per image,
+    so MOC finds static blocks in real frames."""
+    from litevlp_train.tiny import make_tiny
+
+    return make_tiny(tmp_path_factory.mktemp("ckpt") / "tiny", data=litevlp_m, image_size=112)
+
+
+@pytest.fixture(scope="module")
+def hf_cache(tmp_path_factory):
+    return str(tmp_path_factory.mktemp("hf-cache"))

@@ -6,10 +6,10 @@ import pytest
 
 torch = pytest.importorskip("torch")
 pytest.importorskip("transformers")
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 from typer.testing import CliRunner
 
-from converters.convert import ConvertOptions, convert_dataset
 from converters.parse import parse_answer
 from litevlp_train import moc
 from litevlp_train.cli import app
@@ -24,35 +24,7 @@ from litevlp_train.data import (
     row_turns,
 )
 from litevlp_train.model import LiteVLPForConditionalGeneration, ModelError, freeze_vision, load_model
-from litevlp_train.tiny import make_tiny
 from litevlp_train.train import make_collator, parse, train
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    # Tiny models run faster on one thread, and the test machines are shared.
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture(scope="module")
-def litevlp_m(small_dataset, tmp_path_factory):
-    out = tmp_path_factory.mktemp("litevlp") / "m"
-    convert_dataset(small_dataset, out, ConvertOptions("litevlp-m"), workers=1)
-    return out
-
-
-@pytest.fixture(scope="module")
-def tiny(litevlp_m, tmp_path_factory):
-    # 112-pixel tiles: 16 tokens of 28x28 pixels per image, so MOC finds static blocks in real frames.
-    return make_tiny(tmp_path_factory.mktemp("ckpt") / "tiny", data=litevlp_m, image_size=112)
-
-
-@pytest.fixture(scope="module")
-def hf_cache(tmp_path_factory):
-    return str(tmp_path_factory.mktemp("hf-cache"))
 
 
 @pytest.fixture(scope="module")

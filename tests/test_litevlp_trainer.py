@@ -5,36 +5,10 @@ import pytest
 
 torch = pytest.importorskip("torch")
 pytest.importorskip("transformers")
+pytestmark = pytest.mark.usefixtures("one_thread")
 
-from converters.convert import ConvertOptions, convert_dataset
 from litevlp_train.data import ChatEncoder, ConversationDataset, load_sets
-from litevlp_train.tiny import make_tiny
 from litevlp_train.train import parse, train
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture(scope="module")
-def litevlp_m(small_dataset, tmp_path_factory):
-    out = tmp_path_factory.mktemp("litevlp") / "m"
-    convert_dataset(small_dataset, out, ConvertOptions("litevlp-m"), workers=1)
-    return out
-
-
-@pytest.fixture(scope="module")
-def tiny(litevlp_m, tmp_path_factory):
-    return make_tiny(tmp_path_factory.mktemp("ckpt") / "tiny", data=litevlp_m, image_size=112)
-
-
-@pytest.fixture(scope="module")
-def hf_cache(tmp_path_factory):
-    return str(tmp_path_factory.mktemp("hf-cache"))
 
 
 def run_args(tiny, data, out, hf_cache, *extra):
