@@ -46,3 +46,18 @@ def test_sweep_bad_input(tmp_path):
                                      "--episodes", "1", *args, "--out", str(out)])
         assert result.exit_code == 2 and match in result.output, (args, result.output)
         assert not out.exists()
+
+
+def test_wilson_is_exact_at_the_ends_and_a_zero_percent_curve_plots(tmp_path):
+    """A policy at 0 % (or 100 %) of n: the interval's end is the rate itself, never a float residue beside it, so
+    the plot's error bars are never negative (compare-sweeps of a weak learned policy once died on that)."""
+    from vimagen.evaluation.compare import Curve, CurvePoint, plot
+    from vimagen.evaluation.summary import wilson
+
+    for n in range(1, 300):
+        assert wilson(0, n)[0] == 0.0 and wilson(n, n)[1] == 100.0
+        assert all(wilson(k, n)[0] <= 100 * k / n <= wilson(k, n)[1] for k in range(n + 1))
+    curves = [Curve("weak", "loc", "L1", (CurvePoint(0.0, 80, 0), CurvePoint(0.5, 80, 6))),
+              Curve("perfect", "loc", "L1", (CurvePoint(0.0, 80, 80), CurvePoint(0.5, 80, 46)))]
+    written = plot(curves, tmp_path / "cmp")
+    assert sorted(p.suffix for p in written) == [".png", ".svg"]

@@ -100,8 +100,8 @@ def plot(curves: list[Curve], out: Path) -> list[Path]:
     for c in curves:
         xs = [pt.level for pt in c.points]
         ys = [pt.success for pt in c.points]
-        lo = [pt.success - pt.interval()[0] for pt in c.points]
-        hi = [pt.interval()[1] - pt.success for pt in c.points]
+        lo = [max(0.0, pt.success - pt.interval()[0]) for pt in c.points]
+        hi = [max(0.0, pt.interval()[1] - pt.success) for pt in c.points]
         ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=3, label=f"{c.label} ({c.partition})")
     ax.set_xlabel(f"{curves[0].kind} noise level")
     ax.set_ylabel("success (%), mean over tasks, 95 % CI")

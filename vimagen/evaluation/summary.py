@@ -27,7 +27,9 @@ def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
     p = successes / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return 100.0 * max(0.0, centre - half), 100.0 * min(1.0, centre + half)
+    low = 0.0 if successes <= 0 else 100.0 * max(0.0, centre - half)  # exact at the ends: no float residue
+    high = 100.0 if successes >= n else 100.0 * min(1.0, centre + half)
+    return low, high
 
 
 def interval_text(successes: int, n: int) -> str:
