@@ -695,3 +695,22 @@ def test_sigterm_stops_workers_and_says_resume(workers, tmp_path):
     assert len(lines) == 1 and "stopped" in lines[0] and "run the same command again to resume" in lines[0], err
     assert "leaked" not in err and "Traceback" not in err
     no_temporaries(out)
+
+
+def test_a_simulator_client_cut_short_by_a_signal_is_finalised_silently():
+    """A SIGTERM inside pybullet's connect leaves a BulletClient without `_client`; its finaliser must not print
+    "Exception ignored in BulletClient.__del__" beside the one line a stopped run says."""
+    import gc
+
+    from vimagen.sim.world import _Client
+
+    hits, hook = [], sys.unraisablehook
+    sys.unraisablehook = hits.append
+    try:
+        half = _Client.__new__(_Client)
+        half._shapes = {}  # what __init__ had set when the signal came
+        del half
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
+    assert hits == []

@@ -289,10 +289,20 @@ class World:
                 client.disconnect()
 
 
+class _Client(BulletClient):
+    """A BulletClient whose finaliser tolerates a construction cut short: a SIGTERM during `connect` leaves it
+    without `_client`, and the library's own __del__ then prints "Exception ignored in BulletClient.__del__" and a
+    traceback on stderr as the process exits (a stopped run must say one line)."""
+
+    def __del__(self):
+        if "_client" in self.__dict__:
+            super().__del__()
+
+
 def _connect() -> BulletClient:
     """A DIRECT client, without the banner PyBullet's C code prints to stdout on connecting."""
     with silenced(1):
-        return BulletClient(connection_mode=p.DIRECT)
+        return _Client(connection_mode=p.DIRECT)
 
 
 def _render(bc: BulletClient, camera: Camera, floor: bool = False) -> tuple[np.ndarray, np.ndarray]:
