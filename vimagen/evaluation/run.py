@@ -197,26 +197,25 @@ class WorkerDied(RunFailed):
     """A worker process ended without finishing its unit (the policy called os._exit, the simulator crashed)."""
 
 
-def share_cores(workers: int) -> int:
+def share_cores(workers: int) -> None:
     """Give this worker process its share of the cores for a model policy's math: torch (and OpenMP) start one
     thread per core in every process, and `workers` processes spinning that many threads each on the same cores
     run a small model 60x slower than one thread each (measured: 64 generated tokens 13 s against 0.2 s). An
-    OMP_NUM_THREADS the user set is kept. Returns the threads per worker."""
+    OMP_NUM_THREADS the user set is kept."""
     import sys
 
+    if "OMP_NUM_THREADS" in os.environ:
+        return
     try:
         cores = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         cores = os.cpu_count() or 1
     threads = max(1, cores // max(workers, 1))
-    if "OMP_NUM_THREADS" in os.environ:
-        return threads
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, str(threads))  # read by torch and the BLAS libraries when they load
     torch = sys.modules.get("torch")
     if torch is not None:
         torch.set_num_threads(threads)
-    return threads
 
 
 def _worker_init(events, parent: int, workers: int = 1) -> None:

@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 
 from vimagen import GENERATOR_VERSION
-from vimagen.generation.generate import Job, WorkUnit, drive, iter_unit
+from vimagen.generation.generate import Job, drive, iter_unit
 from vimagen.recorder import file_sha256
 
 
@@ -28,9 +28,12 @@ def spread(names: list[str], k: int) -> list[str]:
     return [names[round(i * step)] for i in range(k)]
 
 
-def replay_problems(path: Path, job: Job, planned: dict[str, WorkUnit], k: int) -> list[str]:
-    """One line per replayed shard whose bytes differ from a fresh generation of its unit (none: all agree)."""
+def replay_problems(path: Path, job: Job, k: int) -> list[str]:
+    """One line per replayed shard of `job` whose bytes differ from a fresh generation of its unit (none: all
+    agree)."""
     from vimagen.sim.world import World
+
+    planned = {u.shard_name: u for u in job.units()}
 
     if job.config.generator_version != GENERATOR_VERSION:
         return [f"--replay: the dataset was made by {job.config.generator_version}, this is {GENERATOR_VERSION}; "

@@ -96,7 +96,7 @@ def validate(path: str | Path, replay: int = 0) -> list[str]:
         if replay and planned and not busy:
             from vimagen.generation.replay import replay_problems
 
-            problems += replay_problems(path, Job.from_fingerprint(manifest.job), planned, replay)
+            problems += replay_problems(path, Job.from_fingerprint(manifest.job), replay)
     return problems
 
 
