@@ -1,3 +1,4 @@
+import errno
 import os
 import tempfile
 
@@ -5,6 +6,16 @@ import pytest
 
 # Generated shapes and textures go to a per-run cache, so tests never depend on a developer's ~/.cache.
 os.environ.setdefault("VIMAGEN_CACHE", tempfile.mkdtemp(prefix="vimagen-cache-"))
+
+
+@pytest.fixture
+def disk_full():
+    """A stand-in for any write call that fails as a full disk does (ENOSPC): monkeypatch it over the call."""
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    return full
 
 
 @pytest.fixture(scope="session")

@@ -200,27 +200,22 @@ def test_trainer_help_is_plain():
     assert "╭" not in text and "<bool>" not in text and "--moc-scope" in text
 
 
-def _disk_full(*args, **kwargs):
-    import errno
-
-    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-
-
-def test_disk_full_in_make_tiny_is_one_line_and_leaves_nothing(tmp_path, monkeypatch):
+def test_disk_full_in_make_tiny_is_one_line_and_leaves_nothing(disk_full, tmp_path, monkeypatch):
     import litevlp_train.tiny
     from litevlp_train.cli import app
 
-    monkeypatch.setattr(litevlp_train.tiny, "save_processor", _disk_full)  # after the weights, before the rename
+    monkeypatch.setattr(litevlp_train.tiny, "save_processor", disk_full)  # after the weights, before the rename
     one_line(runner.invoke(app, ["make-tiny", str(tmp_path / "m"), "--image-size", "56"]), 1, "no space left")
     assert list(tmp_path.iterdir()) == []  # neither the model nor its hidden temporary directory
 
 
-def test_disk_full_while_training_is_one_line_and_the_run_resumes(tiny, conversion, tmp_path, monkeypatch):
+def test_disk_full_while_training_is_one_line_and_the_run_resumes(disk_full, tiny, conversion, tmp_path,
+                                                                   monkeypatch):
     import litevlp_train.train
 
     out = tmp_path / "full"
     with monkeypatch.context() as m:
-        m.setattr(litevlp_train.train, "save_final", _disk_full)
+        m.setattr(litevlp_train.train, "save_final", disk_full)
         result = train(data=conversion, model=tiny, out=out)
     # a run that got as far as training has printed the libraries' progress bars before it; the error is one line
     errors = [ln for ln in result.stderr.splitlines() if ln.startswith("error:")]

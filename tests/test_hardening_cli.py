@@ -191,21 +191,25 @@ def test_a_message_with_brackets_is_printed_as_it_is(tmp_path):
     assert "'[rotate]'" in line
 
 
-def disk_full_after(monkeypatch, n_ok: int) -> None:
-    """os.fsync (every shard's last step before its rename) fails with ENOSPC after `n_ok` calls."""
-    real, calls = os.fsync, []
+@pytest.fixture
+def disk_full_after(disk_full):
+    """`disk_full_after(monkeypatch, n_ok)`: os.fsync (every shard's last step before its rename) fails with ENOSPC
+    after `n_ok` calls."""
 
-    def fsync(fd):
-        calls.append(fd)
-        if len(calls) > n_ok:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        return real(fd)
+    def patch(monkeypatch, n_ok: int) -> None:
+        real, calls = os.fsync, []
 
-    monkeypatch.setattr(os, "fsync", fsync)
+        def fsync(fd):
+            calls.append(fd)
+            return disk_full() if len(calls) > n_ok else real(fd)
+
+        monkeypatch.setattr(os, "fsync", fsync)
+
+    return patch
 
 
 @pytest.mark.parametrize("n_ok", [0, 1], ids=["generate", "resume"])
-def test_disk_full_in_generate_is_one_line_and_resumes(n_ok, tmp_path, monkeypatch):
+def test_disk_full_in_generate_is_one_line_and_resumes(n_ok, disk_full_after, tmp_path, monkeypatch):
     out = tmp_path / "full"
     args = ["generate", "--tasks", "rotate", "--n", 3, "--unit-size", 1, "--workers", 1, "--out", out]
     if n_ok:  # a first run that stops (disk full) after one shard, then the resume meets a full disk again
@@ -221,7 +225,7 @@ def test_disk_full_in_generate_is_one_line_and_resumes(n_ok, tmp_path, monkeypat
     assert result.exit_code == 0 and "3 episodes" in result.stdout, result.output
 
 
-def test_disk_full_in_convert_is_one_line_and_resumes(ds, tmp_path, monkeypatch):
+def test_disk_full_in_convert_is_one_line_and_resumes(ds, disk_full_after, tmp_path, monkeypatch):
     out = tmp_path / "conv"
     with monkeypatch.context() as m:
         disk_full_after(m, 1)
@@ -233,7 +237,7 @@ def test_disk_full_in_convert_is_one_line_and_resumes(ds, tmp_path, monkeypatch)
 
 
 @pytest.mark.parametrize("command", ["eval", "sweep"])
-def test_disk_full_in_eval_and_sweep_is_one_line_and_resumes(command, tmp_path, monkeypatch):
+def test_disk_full_in_eval_and_sweep_is_one_line_and_resumes(command, disk_full_after, tmp_path, monkeypatch):
     out = tmp_path / command
     args = [command, "--policy", "oracle", "--partitions", "L1", "--tasks", "rotate", "--workers", 1, "--out", out]
     args += ["--episodes", 2] if command == "eval" else ["--episodes", 1, "--levels", "0,0.5"]
@@ -247,15 +251,12 @@ def test_disk_full_in_eval_and_sweep_is_one_line_and_resumes(command, tmp_path, 
 
 
 @pytest.mark.parametrize("target", ["vima", "llara"])
-def test_disk_full_in_export_is_one_line_and_leaves_nothing(target, ds, conv, tmp_path, monkeypatch):
+def test_disk_full_in_export_is_one_line_and_leaves_nothing(target, disk_full, ds, conv, tmp_path, monkeypatch):
     import converters.export
     import converters.vima_export
 
-    def full(*args, **kwargs):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-
-    monkeypatch.setattr(converters.export, "write_file", full)
-    monkeypatch.setattr(converters.vima_export._Sink, "write", full)
+    monkeypatch.setattr(converters.export, "write_file", disk_full)
+    monkeypatch.setattr(converters.vima_export._Sink, "write", disk_full)
     before = listing(tmp_path)
     source = ds if target == "vima" else conv
     out = tmp_path / "exp"
