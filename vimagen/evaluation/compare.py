@@ -100,8 +100,9 @@ def plot(curves: list[Curve], out: Path) -> list[Path]:
     for c in curves:
         xs = [pt.level for pt in c.points]
         ys = [pt.success for pt in c.points]
-        lo = [max(0.0, pt.success - pt.interval()[0]) for pt in c.points]
-        hi = [max(0.0, pt.interval()[1] - pt.success) for pt in c.points]
+        bounds = [pt.interval() for pt in c.points]  # Wilson: exact at 0 and 100 %, so no bar is negative
+        lo = [pt.success - low for pt, (low, _) in zip(c.points, bounds)]
+        hi = [high - pt.success for pt, (_, high) in zip(c.points, bounds)]
         ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=3, label=f"{c.label} ({c.partition})")
     ax.set_xlabel(f"{curves[0].kind} noise level")
     ax.set_ylabel("success (%), mean over tasks, 95 % CI")
