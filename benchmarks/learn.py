@@ -30,8 +30,8 @@ TASKS = "visual_manipulation,rotate,scene_understanding,novel_noun"
 HELD_OUT_SEED = 100_000  # train-partition seeds far from the training blocks (0 ...)
 # Chosen by measurement on the 2-core CPU machine (the runs are in the closing note of the learning-loop issue).
 DEFAULTS = dict(
-    preset="small", episodes_per_task=1000, sets="d-inbc,obj_loc", batch=8, lr=1.5e-3, warmup=0.03,
-    train_minutes=90.0, max_steps=22000, grounding_weight=1.0, eval_every=2500, eval_episodes=20, loop_episodes=2,
+    preset="small", tokenizer="phrases", episodes_per_task=1000, sets="d-inbc,obj_loc", batch=8, lr=1.5e-3,
+    warmup=0.03, train_minutes=90.0, max_steps=22000, grounding_weight=1.0, eval_every=2500, eval_episodes=20, loop_episodes=2,
 )
 
 
@@ -140,6 +140,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--sets", default=DEFAULTS["sets"],
                    help="Sets trained on: d-inbc plus any of aux-b's obj_loc, obj_det, act_pred, fut_pred.")
     p.add_argument("--preset", default=DEFAULTS["preset"], help="make-model preset (tiny, small, base, large).")
+    p.add_argument("--tokenizer", default=DEFAULTS["tokenizer"], choices=["words", "phrases"],
+                   help="make-model's tokenizer style (words: one token per word wherever it stands).")
     p.add_argument("--hidden", type=int)
     p.add_argument("--layers", type=int)
     p.add_argument("--heads", type=int)
@@ -193,7 +195,7 @@ def main(argv: list[str] | None = None) -> None:
                 if (v := getattr(args, k)) is not None]
         vocab = [a for d in data for a in ("--vocab-from", str(d))]
         stages.run("make-model", trainer + ["make-model", str(model), "--preset", args.preset, *size, *vocab,
-                                            "--seed", str(args.seed)])
+                                            "--tokenizer", args.tokenizer, "--seed", str(args.seed)])
     common_eval = ["--partitions", "L1", "--tasks", args.tasks, "--episodes", str(args.eval_episodes),
                    "--first-seed", str(args.first_seed), "--max-tokens", str(args.max_tokens),
                    "--workers", "1" if args.device == "cuda" else str(args.workers)]

@@ -85,6 +85,9 @@ def make_model(
     vocab_from: list[Path] = typer.Option(None, help="Converted set(s) whose texts train the tokenizer (shorter "
                                           "sequences); repeat for several."),
     seed: int = typer.Option(0, help="Seed of the random weights."),
+    tokenizer: str = typer.Option(None, help="words (a word is one token wherever it stands; LLaRA's tags and "
+                                  "action formats are one token) or phrases (merges cross spaces). Default: phrases "
+                                  "with --vocab-from, words without."),
 ):
     """Write a random InternVL-architecture checkpoint of the size you choose, with a tokenizer trained on the data."""
     from dataclasses import replace
@@ -98,7 +101,7 @@ def make_model(
                  vision_hidden=vision_hidden, vision_layers=vision_layers)
     size = replace(PRESETS[preset], **{k: v for k, v in given.items() if v is not None})
     try:
-        path = make(out, size, vocab_from or None, seed)
+        path = make(out, size, vocab_from or None, seed, tokenizer)
     except _errors() as err:
         _fail(str(err))
     console.print(f"{_parameters(path)} parameters ({size.hidden} wide, {size.layers} layers, {size.heads} heads, "

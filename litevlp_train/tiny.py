@@ -63,12 +63,23 @@ def set_corpus(directory: str | Path) -> Iterator[str]:
                     yield turn["value"]
 
 
-def build_tokenizer(corpus: Iterable[str], vocab_size: int = 1024, phrases: bool = False):
-    """Byte-level BPE. `phrases`: merges may cross spaces and punctuation (up to 16 characters), which on a set's
-    own texts keeps the tiny model's sequences short; any text still encodes, byte by byte at worst."""
-    from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
+TOKENIZER_STYLES = ("words", "phrases")
+MARKUP = ("p", "b", "r", "d", "e", "scene", "task")  # LLaRA's tags: <p>name</p>, <b>box</b>, <r>[deg]</r>, ...
+
+
+def build_tokenizer(corpus: Iterable[str], vocab_size: int = 1024, style: str = "words"):
+    """Byte-level BPE; any text still encodes, byte by byte at worst. Digits are always single tokens.
+    - "words": merges stay inside words (GPT-2's pre-split), and LLaRA's markup tags and the fixed action-format
+      paragraphs are one token each. A word is then the same token wherever it stands: "paisley" in a prompt's
+      name, in the answer's name and in an obj_loc question, which is what binding a name to an object needs.
+    - "phrases": merges may cross spaces and punctuation (up to 16 characters). Short sequences, but one word
+      becomes different tokens by its neighbours ("<p>yellow " / "<p>red" + " and green"; "stripe square")."""
+    from tokenizers import AddedToken, Tokenizer, decoders, models, pre_tokenizers, trainers
     from transformers import PreTrainedTokenizerFast
 
+    if style not in TOKENIZER_STYLES:
+        raise ValueError(f"unknown tokenizer style {style!r}; choose one of {', '.join(TOKENIZER_STYLES)}")
+    phrases = style == "phrases"
     tok = Tokenizer(models.BPE())
     # Digits split off first: a coordinate is its digits, so nearby values share tokens (0.344 ~ 0.348).
     tok.pre_tokenizer = pre_tokenizers.Sequence(
@@ -83,6 +94,11 @@ def build_tokenizer(corpus: Iterable[str], vocab_size: int = 1024, phrases: bool
         max_token_length=16 if phrases else None,
     )
     tok.train_from_iterator(corpus, trainer)
+    if not phrases:  # added after training: matched before the pre-split, so they stay whole
+        from converters.templates import ACTION_FORMAT
+
+        atoms = [f"<{t}>" for t in MARKUP] + [f"</{t}>" for t in MARKUP] + list(ACTION_FORMAT.values())
+        tok.add_tokens([AddedToken(a, normalized=False) for a in atoms])
     tokenizer = PreTrainedTokenizerFast(
         tokenizer_object=tok,
         eos_token="<|im_end|>",
@@ -215,9 +231,11 @@ def make_model(
     size: ModelSize = PRESETS["tiny"],
     data: str | Path | Iterable[str | Path] | None = None,
     seed: int = 0,
+    tokenizer: str | None = None,
 ) -> Path:
     """Write a random checkpoint of `size` to `out` (via a temporary directory renamed at the end). `data`: the
-    converted set(s) whose texts train the tokenizer."""
+    converted set(s) whose texts train the tokenizer; `tokenizer`: its style (`build_tokenizer`; default phrases
+    when `data` is given, words otherwise)."""
     import shutil
 
     import torch
@@ -226,6 +244,9 @@ def make_model(
     from .model import LiteVLPForConditionalGeneration
 
     size.check()
+    style = tokenizer or ("phrases" if data is not None else "words")
+    if style not in TOKENIZER_STYLES:
+        raise ValueError(f"unknown --tokenizer {style!r}; choose one of {', '.join(TOKENIZER_STYLES)}")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"{out} is a file; give a new directory as OUT")
@@ -233,7 +254,7 @@ def make_model(
         raise FileExistsError(f"{out} exists and is not empty; choose another OUT or remove it")
     sets = [] if data is None else [data] if isinstance(data, (str, Path)) else list(data)
     corpus = list(template_corpus()) + [text for d in sets for text in set_corpus(d)]
-    tokenizer = build_tokenizer(corpus, vocab_size=size.vocab_size, phrases=bool(sets))
+    tokenizer = build_tokenizer(corpus, vocab_size=size.vocab_size, style=style)
     config = tiny_config(tokenizer, size.image_size, size.hidden, size.layers, size.heads, size.vision_hidden,
                          size.vision_layers)
     torch.manual_seed(seed)  # the model's init draws from torch's generator; seeding makes the checkpoint repeatable

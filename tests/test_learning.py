@@ -53,6 +53,29 @@ def test_make_model_builds_the_size_asked_for(model, d_inbc):
     assert len(enc.tokenizer.tokenize("The image coordinate ranges from 0 to 1.")) < 8
 
 
+def test_words_tokenizer_keeps_a_name_the_same_tokens_wherever_it_stands(d_inbc, tmp_path):
+    out = tmp_path / "w"
+    result = CliRunner().invoke(app, ["make-model", str(out), "--hidden", "32", "--layers", "1", "--heads", "2",
+                                      "--image-size", "56", "--vocab-from", str(d_inbc), "--tokenizer", "words"])
+    assert result.exit_code == 0, result.output
+    tok = ChatEncoder.from_pretrained(out).tokenizer
+    prompt = "Put the <p>red and green polka dot heart</p> at <b>(0.504, 0.594), {0.055, 0.180}</b> into the"
+    answer = "Step 1: Pick up the <p>red and green polka dot heart</p> at <b>(0.848, 0.609)</b>, rotate <r>[-29]</r>"
+    name = tok.encode("<p>red and green polka dot heart</p>", add_special_tokens=False)
+    for text in (prompt, answer):
+        ids = tok.encode(text, add_special_tokens=False)
+        assert any(ids[i:i + len(name)] == name for i in range(len(ids))), text  # the same ids in both
+        assert tok.decode(ids) == text  # lossless
+    pieces = [tok.decode([i]) for i in name]
+    assert pieces[0] == "<p>" and pieces[-1] == "</p>" and "".join(pieces) == "<p>red and green polka dot heart</p>"
+    assert all(" " not in p.lstrip(" ") for p in pieces)  # no merge crosses a space
+    from converters.templates import ACTION_FORMAT
+
+    assert len(tok.encode(ACTION_FORMAT["suction"], add_special_tokens=False)) == 1
+    bad = CliRunner().invoke(app, ["make-model", str(tmp_path / "x"), "--tokenizer", "chars"])
+    assert bad.exit_code != 0 and "unknown --tokenizer 'chars'" in bad.output and not (tmp_path / "x").exists()
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--image-size", "50"], "multiple of 28"),
     (["--image-size", "0"], "multiple of 28"),
