@@ -53,6 +53,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--vision-hidden", type=int, default=64)
     p.add_argument("--vision-layers", type=int, default=2)
     p.add_argument("--image-size", type=int, default=224)
+    p.add_argument("--max-tiles", type=int, default=1,
+                   help="1: one tile per image; >1: InternVL's dynamic tiling (a 256x128 frame: 2 tiles + thumbnail)")
     p.add_argument("--held-out-samples", type=int, default=96)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--workers", type=int, default=2)
@@ -84,8 +86,9 @@ def main(argv: list[str] | None = None) -> None:
         if not (run / "model.safetensors").exists():
             stages.run(f"train {name}", [
                 "litevlp-train", "train", "--data", str(work / "litevlp-m"), "--model", str(model), "--out", str(run),
-                flag, "--freeze_vision", "False", "--max_steps", str(args.steps), "--per_device_train_batch_size",
-                str(args.batch), "--learning_rate", str(args.lr), "--warmup_steps", "0.05", "--logging_steps", "25",
+                flag, "--max-tiles", str(args.max_tiles), "--freeze_vision", "False", "--max_steps", str(args.steps),
+                "--per_device_train_batch_size", str(args.batch), "--learning_rate", str(args.lr), "--warmup_steps",
+                "0.05", "--logging_steps", "25",
                 "--save_steps", str(10 * args.steps), "--seed", str(args.seed), "--eval_every", str(args.steps // 3),
                 "--held_out", str(work / "held-out"), "--held_out_samples", str(args.held_out_samples),
                 "--dataloader_num_workers", "0", *device])
@@ -93,7 +96,7 @@ def main(argv: list[str] | None = None) -> None:
     moc, plain = figures["moc"], figures["no-moc"]
     lines = [f"# MOC parity ({args.tasks}; {args.episodes_per_task} episodes per task; {args.steps} steps, batch "
              f"{args.batch}; LLM {args.hidden}x{args.layers}, ViT {args.vision_hidden}x{args.vision_layers}, "
-             f"{args.image_size}-px tiles; device {args.device})", "",
+             f"{args.image_size}-px tiles, at most {args.max_tiles} per image; device {args.device})", "",
              "| | MOC | no MOC | difference |", "|---|---:|---:|---:|"]
 
     def row(label, key, fmt="{:.4f}", scale=1.0):
