@@ -25,11 +25,14 @@ from .data import IGNORE_INDEX, ChatEncoder, Encoded
 
 def coordinate_mask(tokens: Sequence[str]) -> list[bool]:
     """True for the decimal digits written inside `<b>(` ... `)` (the points and boxes an answer gives); the
-    integer part ("0" of "0.344"), which is always the same, is left out."""
+    integer part ("0" of "0.344"), which is always the same, is left out. `<b>(` may be one token or several
+    (a words tokenizer writes "<b>" and "(" apart)."""
     texts = [tok.replace("Ġ", " ").replace("▁", " ") for tok in tokens]
-    inside, mask = False, []
+    inside, mask, written = False, [], ""
     for i, text in enumerate(texts):
-        if "<b>(" in text:
+        before, written = len(written), written + text
+        opened = written.rfind("<b>(")
+        if opened >= 0 and opened + 4 > before:  # the opening ends in this token
             inside = True
             mask.append(False)
             continue

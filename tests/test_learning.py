@@ -105,6 +105,9 @@ def test_coordinate_mask_marks_the_digits_of_points_only(model):
     tokens = enc.tokenizer.tokenize(answer)
     marked = "".join(t for t, m in zip(tokens, coordinate_mask(tokens)) if m)
     assert marked == "344500"  # the decimals of the points: not "0.", not the step number, not the rotation
+    words = ["Step", " ", "1", ":", " at", " ", "<b>", "(", "0", ".", "3", "4", "4", ",", " ", "0", ".", "5", "0", "0",
+             ")", "</b>", ",", " ", "<r>", "[", "-", "2", "0", "]"]  # a words tokenizer: "<b>" and "(" apart
+    assert "".join(t for t, m in zip(words, coordinate_mask(words)) if m) == "344500"
 
 
 def test_training_logs_held_out_and_closed_loop_figures_and_stops_at_its_budget(model, d_inbc, tmp_path):
