@@ -146,6 +146,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--layers", type=int)
     p.add_argument("--heads", type=int)
     p.add_argument("--image-size", type=int)
+    p.add_argument("--downsample-ratio", type=float, help="make-model's pixel shuffle (0.5, or 1.0: 4x the tokens)")
     p.add_argument("--grounding-weight", type=float, default=DEFAULTS["grounding_weight"],
                    help="Weight of the image-token grounding loss (litevlp_train.grounding); 0: off.")
     p.add_argument("--batch", type=int, default=DEFAULTS["batch"])
@@ -191,7 +192,7 @@ def main(argv: list[str] | None = None) -> None:
         data.append(work / "aux-b")
     model = work / "model"
     if not (model / "config.json").exists():
-        size = [f"--{k.replace('_', '-')}={v}" for k in ("hidden", "layers", "heads", "image_size")
+        size = [f"--{k.replace('_', '-')}={v}" for k in ("hidden", "layers", "heads", "image_size", "downsample_ratio")
                 if (v := getattr(args, k)) is not None]
         vocab = [a for d in data for a in ("--vocab-from", str(d))]
         stages.run("make-model", trainer + ["make-model", str(model), "--preset", args.preset, *size, *vocab,

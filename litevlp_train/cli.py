@@ -82,6 +82,8 @@ def make_model(
     vocab_size: int = typer.Option(None, help="Tokenizer vocabulary size."),
     vision_hidden: int = typer.Option(None, help="ViT width, when not the LLM's."),
     vision_layers: int = typer.Option(None, help="ViT layers, when not the LLM's."),
+    downsample_ratio: float = typer.Option(None, help="Pixel shuffle: 0.5 (InternVL's: a token per 28x28 pixels) or "
+                                           "1.0 (a token per 14x14 patch: 4x the image tokens, same ViT)."),
     vocab_from: list[Path] = typer.Option(None, help="Converted set(s) whose texts train the tokenizer (shorter "
                                           "sequences); repeat for several."),
     seed: int = typer.Option(0, help="Seed of the random weights."),
@@ -98,7 +100,7 @@ def make_model(
     if preset not in PRESETS:
         _fail(f"unknown --preset {preset!r}; choose one of {', '.join(PRESETS)}")
     given = dict(hidden=hidden, layers=layers, heads=heads, image_size=image_size, vocab_size=vocab_size,
-                 vision_hidden=vision_hidden, vision_layers=vision_layers)
+                 vision_hidden=vision_hidden, vision_layers=vision_layers, downsample_ratio=downsample_ratio)
     size = replace(PRESETS[preset], **{k: v for k, v in given.items() if v is not None})
     try:
         path = make(out, size, vocab_from or None, seed, tokenizer)

@@ -126,6 +126,7 @@ class ModelSize:
     vocab_size: int = 1024
     vision_hidden: int | None = None
     vision_layers: int | None = None
+    downsample_ratio: float = 0.5  # InternVL's pixel shuffle: 0.5 merges 2x2 patches into one LLM token; 1.0 keeps each
 
     def check(self) -> None:
         if self.image_size < 28 or self.image_size % 28:
@@ -137,6 +138,8 @@ class ModelSize:
             raise ValueError(f"--hidden {self.hidden} must be a multiple of 2 x --heads {self.heads} (even head size)")
         if self.heads % 2 and self.heads != 1:
             raise ValueError(f"--heads must be 1 or even (got {self.heads}): KV heads are half the heads")
+        if self.downsample_ratio not in (0.5, 1.0):
+            raise ValueError(f"--downsample-ratio must be 0.5 (InternVL's) or 1.0 (got {self.downsample_ratio})")
         if self.vision_hidden is not None and self.vision_hidden % self.heads:
             raise ValueError(f"--vision-hidden {self.vision_hidden} must be a multiple of --heads {self.heads}")
 
@@ -150,12 +153,12 @@ PRESETS = {
 
 
 def tiny_config(tokenizer, image_size: int = 56, hidden: int = 64, layers: int = 2, heads: int = 4,
-                vision_hidden: int | None = None, vision_layers: int | None = None):
+                vision_hidden: int | None = None, vision_layers: int | None = None, downsample_ratio: float = 0.5):
     """An InternVLConfig of the given size (ViT like the Qwen2 unless told otherwise); tokens per tile from the tile
-    size."""
+    size and the pixel shuffle's `downsample_ratio` (0.5: one token per 28x28 pixels; 1.0: per 14x14 patch)."""
     from transformers import InternVLConfig
 
-    tokens_per_tile = (image_size // 14 // 2) ** 2
+    tokens_per_tile = int(image_size // 14 * downsample_ratio) ** 2
     vision_hidden = vision_hidden or hidden
     return InternVLConfig(
         vision_config=dict(
@@ -181,6 +184,7 @@ def tiny_config(tokenizer, image_size: int = 56, hidden: int = 64, layers: int =
         ),
         image_token_id=tokenizer.context_image_token_id,
         image_seq_length=tokens_per_tile,
+        downsample_ratio=downsample_ratio,
         tie_word_embeddings=False,  # InternVL2-1B's Qwen2-0.5B has untied embeddings
     )
 
@@ -256,7 +260,7 @@ def make_model(
     corpus = list(template_corpus()) + [text for d in sets for text in set_corpus(d)]
     tokenizer = build_tokenizer(corpus, vocab_size=size.vocab_size, style=style)
     config = tiny_config(tokenizer, size.image_size, size.hidden, size.layers, size.heads, size.vision_hidden,
-                         size.vision_layers)
+                         size.vision_layers, size.downsample_ratio)
     torch.manual_seed(seed)  # the model's init draws from torch's generator; seeding makes the checkpoint repeatable
     model = LiteVLPForConditionalGeneration(config)
     # InternVL's ViT starts its position embeddings at zero (right for loading pretrained weights): trained from

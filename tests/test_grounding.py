@@ -101,3 +101,24 @@ def test_grounding_without_obj_det_rows_is_refused(aux, tmp_path):
     with pytest.raises(DataError, match="needs obj_det rows"):
         train(*parse(argv))
     assert not (tmp_path / "r" / "model.safetensors").exists()
+
+
+def test_a_token_per_patch_model_trains_with_grounding(aux, tmp_path):
+    """--downsample-ratio 1.0: no pixel shuffle, so a 56-px tile gives 4x4 tokens (not 2x2), each one ViT patch."""
+    torch.set_num_threads(1)
+    model = tmp_path / "model"
+    result = CliRunner().invoke(app, ["make-model", str(model), "--hidden", "32", "--layers", "1", "--heads", "2",
+                                      "--image-size", "56", "--downsample-ratio", "1.0", "--tokenizer", "words",
+                                      "--vocab-from", str(aux / "d-inbc")])
+    assert result.exit_code == 0, result.output
+    config = json.loads((model / "config.json").read_text())
+    assert config["image_seq_length"] == 16 and config["downsample_ratio"] == 1.0
+    out = tmp_path / "run"
+    train(*parse(["--model", str(model), "--data", str(aux / "d-inbc"), str(aux / "aux-b"), "--output_dir", str(out),
+                  "--moc", "False", "--freeze_vision", "False", "--max_steps", "2", "--per_device_train_batch_size",
+                  "2", "--logging_steps", "1", "--save_steps", "100", "--use_cpu", "True", "--sets", "d-inbc",
+                  "obj_loc", "--grounding_weight", "1"]))
+    history = json.loads((out / "trainer_state.json").read_text())["log_history"]
+    assert any(h.get("grounding_loss", 0) > 0 for h in history)
+    bad = CliRunner().invoke(app, ["make-model", str(tmp_path / "x"), "--downsample-ratio", "0.25"])
+    assert bad.exit_code != 0 and "--downsample-ratio must be 0.5" in bad.output
