@@ -149,7 +149,8 @@ def main(argv: list[str] | None = None) -> None:
     device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
     bf16 = args.bf16 and device.type == "cuda"
     try:
-        tokenizer = build_tokenizer(list(template_corpus()) + list(set_corpus(args.data)), style="phrases" if args.tiny else "words")
+        tokenizer = build_tokenizer(list(template_corpus()) + list(set_corpus(args.data)),
+                                    style="phrases" if args.tiny else "words")
     except DataError as err:
         sys.exit(f"error: {err}")
     config = tiny_config(tokenizer, image_size=448) if args.tiny else internvl2_1b_config(tokenizer)
