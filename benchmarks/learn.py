@@ -171,7 +171,8 @@ def main(argv: list[str] | None = None) -> None:
     aux = [s for s in sets if s != "d-inbc"]
     unknown = set(aux) - {"obj_loc", "obj_det", "act_pred", "fut_pred"}
     if "d-inbc" not in sets or unknown:
-        sys.exit(f"learn: --sets must hold d-inbc and only aux-b's obj_loc, obj_det, act_pred, fut_pred (got {args.sets})")
+        sys.exit("learn: --sets must hold d-inbc and only aux-b's obj_loc, obj_det, act_pred, fut_pred "
+                 f"(got {args.sets})")
 
     work = args.work.resolve()
     work.mkdir(parents=True, exist_ok=True)
