@@ -24,6 +24,7 @@ import sys
 import time
 from pathlib import Path
 
+from litevlp_train.tiny import TOKENIZER_STYLES
 from vimagen.evaluation.summary import wilson  # Wilson 95 % interval, percent
 
 TASKS = "visual_manipulation,rotate,scene_understanding,novel_noun"
@@ -141,7 +142,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--sets", default=DEFAULTS["sets"],
                    help="Sets trained on: d-inbc plus any of aux-b's obj_loc, obj_det, act_pred, fut_pred.")
     p.add_argument("--preset", default=DEFAULTS["preset"], help="make-model preset (tiny, small, base, large).")
-    p.add_argument("--tokenizer", default=DEFAULTS["tokenizer"], choices=["words", "phrases"],
+    p.add_argument("--tokenizer", default=DEFAULTS["tokenizer"], choices=TOKENIZER_STYLES,
                    help="make-model's tokenizer style (words: one token per word wherever it stands).")
     p.add_argument("--hidden", type=int)
     p.add_argument("--layers", type=int)

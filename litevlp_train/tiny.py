@@ -64,6 +64,14 @@ def set_corpus(directory: str | Path) -> Iterator[str]:
 
 
 TOKENIZER_STYLES = ("words", "phrases")
+
+
+def check_tokenizer_style(style: str) -> str:
+    if style not in TOKENIZER_STYLES:
+        raise ValueError(f"unknown --tokenizer {style!r}; choose one of {', '.join(TOKENIZER_STYLES)}")
+    return style
+
+
 MARKUP = ("p", "b", "r", "d", "e", "scene", "task")  # LLaRA's tags: <p>name</p>, <b>box</b>, <r>[deg]</r>, ...
 
 
@@ -77,9 +85,7 @@ def build_tokenizer(corpus: Iterable[str], vocab_size: int = 1024, style: str = 
     from tokenizers import AddedToken, Tokenizer, decoders, models, pre_tokenizers, trainers
     from transformers import PreTrainedTokenizerFast
 
-    if style not in TOKENIZER_STYLES:
-        raise ValueError(f"unknown tokenizer style {style!r}; choose one of {', '.join(TOKENIZER_STYLES)}")
-    phrases = style == "phrases"
+    phrases = check_tokenizer_style(style) == "phrases"
     tok = Tokenizer(models.BPE())
     # Digits split off first: a coordinate is its digits, so nearby values share tokens (0.344 ~ 0.348).
     tok.pre_tokenizer = pre_tokenizers.Sequence(
@@ -248,9 +254,7 @@ def make_model(
     from .model import LiteVLPForConditionalGeneration
 
     size.check()
-    style = tokenizer or ("phrases" if data is not None else "words")
-    if style not in TOKENIZER_STYLES:
-        raise ValueError(f"unknown --tokenizer {style!r}; choose one of {', '.join(TOKENIZER_STYLES)}")
+    style = check_tokenizer_style(tokenizer or ("phrases" if data is not None else "words"))  # before the corpus
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"{out} is a file; give a new directory as OUT")
