@@ -1,11 +1,16 @@
+import atexit
 import errno
 import os
+import shutil
 import tempfile
 
 import pytest
 
-# Generated shapes and textures go to a per-run cache, so tests never depend on a developer's ~/.cache.
-os.environ.setdefault("VIMAGEN_CACHE", tempfile.mkdtemp(prefix="vimagen-cache-"))
+# Generated shapes and textures go to a per-run cache, so tests never depend on a developer's ~/.cache; the run
+# removes it when it ends (one left behind per run filled /tmp with them).
+if "VIMAGEN_CACHE" not in os.environ:
+    os.environ["VIMAGEN_CACHE"] = tempfile.mkdtemp(prefix="vimagen-cache-")
+    atexit.register(shutil.rmtree, os.environ["VIMAGEN_CACHE"], ignore_errors=True)
 
 
 @pytest.fixture
