@@ -224,6 +224,28 @@ def test_a_worker_that_calls_os_exit_is_one_line_and_leaves_no_temporaries(worke
     assert not [p.name for p in (tmp_path / "e").iterdir() if ".tmp" in p.name]
 
 
+def test_a_broken_pool_is_stopped_with_its_manager_thread_ended(tmp_path):
+    """The exit hook of concurrent.futures writes unlocked to the wake-up pipe that a broken pool's manager thread
+    closes; a write that meets the closing prints a traceback after the one-line error (the likely cause of the
+    test above failing about once in 50 runs). _stop returns only once that thread has ended."""
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    from vimagen.evaluation.run import _stop
+
+    pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+    futures = [pool.submit(os._exit, 7) for _ in range(3)]
+    with pytest.raises(BrokenProcessPool):
+        futures[0].result(timeout=120)
+    manager = pool._executor_manager_thread
+    (tmp_path / ".e-00000.parquet.tmp-1").write_bytes(b"")
+    _stop(pool, tmp_path)
+    assert manager is None or not manager.is_alive()
+    assert not list(tmp_path.iterdir())
+
+
 @pytest.mark.parametrize("sig, code, words", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "stopped by SIGTERM")])
 def test_a_signal_during_eval_is_one_line_and_leaves_finished_shards_only(sig, code, words, tmp_path):
     import os

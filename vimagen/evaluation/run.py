@@ -280,11 +280,18 @@ def _stop(pool: ProcessPoolExecutor, out: Path) -> None:
     """End the pool's workers now and remove the temporary shards they leave (the output's lock is held: no other
     run owns them)."""
     processes = list((getattr(pool, "_processes", None) or {}).values())
+    manager = getattr(pool, "_executor_manager_thread", None)  # shutdown forgets it
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         process.terminate()
     for process in processes:
         process.join(5)
+    # A broken pool's manager thread closes its wake-up pipe while it cleans up; the interpreter's exit hook writes
+    # to that pipe unlocked, and a write that meets the closing prints "OSError: handle is closed" and a traceback
+    # after our one-line error (shown by widening the race with sleeps). Once the thread has ended, the hook finds
+    # the pipe closed and writes nothing.
+    if manager is not None:
+        manager.join(10)
     for tmp in out.glob(TEMP_GLOB):
         tmp.unlink(missing_ok=True)
 
