@@ -32,7 +32,7 @@ HELD_OUT_SEED = 100_000  # train-partition seeds far from the training blocks (0
 # Chosen by measurement on the 2-core CPU machine (the runs are in the closing note of the learning-loop issue).
 DEFAULTS = dict(
     preset="small", tokenizer="phrases", episodes_per_task=1000, sets="d-inbc,obj_loc", batch=8, lr=1.5e-3,
-    warmup=0.03, train_minutes=90.0, max_steps=22000, grounding_weight=1.0, eval_every=2500, eval_episodes=20,
+    warmup=0.03, train_minutes=90.0, max_steps=38000, grounding_weight=1.0, eval_every=2500, eval_episodes=20,
     loop_episodes=2,
 )
 
