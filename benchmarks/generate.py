@@ -67,6 +67,7 @@ def main() -> None:
         print(f"{task:28s} {sec:10.4f} {sec / beside:13.1f} {ok:4d}/{args.episodes:<4d} {steps / args.episodes:10.2f}")
     print(f"mean over the {len(rows)} tasks: {statistics.mean(ratios):.1f} render units per episode, median "
           f"{statistics.median(ratios):.1f}, largest {max(ratios):.1f}")
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # ru_maxrss is in KiB on Linux
     print(f"peak resident memory of this process: {peak_mb:.0f} MB")
 
 
