@@ -234,13 +234,14 @@ def test_a_broken_pool_is_stopped_with_its_manager_thread_ended(tmp_path):
     from concurrent.futures.process import BrokenProcessPool
 
     from vimagen.evaluation.run import _stop
+    from vimagen.recorder import temp_name
 
     pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
     futures = [pool.submit(os._exit, 7) for _ in range(3)]
     with pytest.raises(BrokenProcessPool):
         futures[0].result(timeout=120)
     manager = pool._executor_manager_thread
-    (tmp_path / ".e-00000.parquet.tmp-1").write_bytes(b"")
+    temp_name(tmp_path / "rotate-L1-00000.parquet").write_bytes(b"")  # what a killed shard writer leaves
     _stop(pool, tmp_path)
     assert manager is None or not manager.is_alive()
     assert not list(tmp_path.iterdir())
