@@ -63,6 +63,28 @@ def test_shard_is_complete_or_absent(tmp_path, world):
     assert pq.ParquetFile(path).metadata.num_rows == 1
 
 
+def test_a_stop_while_the_shard_is_opened_leaves_no_temporary(tmp_path, monkeypatch):
+    """SIGTERM raises inside the shard writer's __enter__ once its file exists (stop 23's CI failure left the empty,
+    closed temporary): `with` then calls no __exit__, so __enter__ itself must remove it."""
+    import gc
+
+    import vimagen.recorder as recorder
+    from vimagen.cliutil import Stopped
+
+    real = recorder.pq.ParquetWriter
+
+    def opened_then_stopped(*args, **kwargs):
+        real(*args, **kwargs)  # the file is created; the writer is dropped unclosed, as a signal would leave it
+        raise Stopped()
+
+    monkeypatch.setattr(recorder.pq, "ParquetWriter", opened_then_stopped)
+    with pytest.raises(Stopped):
+        with ShardWriter(tmp_path / "x.parquet", {}):
+            pass
+    gc.collect()  # the abandoned writer closes itself (and writes its footer) when collected
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_show_writes_contact_sheet(small_dataset, tmp_path):
     out = tmp_path / "sheet.png"
     result = runner.invoke(app, ["show", str(small_dataset), "--episode", "3", "--out", str(out)])

@@ -136,7 +136,11 @@ class ParquetShardWriter:
 
     def __enter__(self):
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._writer = pq.ParquetWriter(self.tmp, self.schema, compression="zstd")
+        try:
+            self._writer = pq.ParquetWriter(self.tmp, self.schema, compression="zstd")
+        except BaseException:  # a SIGTERM (or Ctrl-C) after the file was opened: `with` would not call __exit__
+            self.tmp.unlink(missing_ok=True)  # the half-built writer closes onto the unlinked file when collected
+            raise
         return self
 
     def write_row(self, row: dict) -> None:
@@ -160,8 +164,7 @@ class ParquetShardWriter:
                     os.fsync(f.fileno())
                 os.replace(self.tmp, self.path)
         finally:
-            if self.tmp.exists():
-                self.tmp.unlink()
+            self.tmp.unlink(missing_ok=True)  # one call: no window between a test and the removal
 
 
 class ShardWriter(ParquetShardWriter):
