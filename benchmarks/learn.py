@@ -33,7 +33,7 @@ HELD_OUT_SEED = 100_000  # train-partition seeds far from the training blocks (0
 DEFAULTS = dict(
     preset="small", tokenizer="phrases", episodes_per_task=1000, sets="d-inbc,obj_loc", batch=8, lr=1.5e-3,
     warmup=0.03, train_minutes=90.0, max_steps=38000, grounding_weight=1.0, eval_every=2500, eval_episodes=20,
-    loop_episodes=2,
+    loop_episodes=2, mix=False,
 )
 
 
@@ -90,7 +90,8 @@ def curve(run: Path) -> list[dict]:
 
 def report(args, stages: Stages, work: Path) -> str:
     before, after = eval_figures(work / "eval-untrained"), eval_figures(work / "eval-trained")
-    lines = [f"# Learning loop ({args.preset}, {args.episodes_per_task} episodes per task, sets {args.sets}, "
+    lines = [f"# Learning loop ({args.preset}, {args.episodes_per_task} episodes per task, sets {args.sets}"
+             f"{' (1:1 mix)' if args.mix else ''}, "
              f"batch {args.batch}, lr {args.lr}, grounding weight {args.grounding_weight}, seed {args.seed}, "
              f"device {args.device})", "",
              f"Closed loop: L1, {args.eval_episodes} episodes per task, seeds {args.first_seed}.. "
@@ -141,6 +142,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--episodes-per-task", type=int, default=DEFAULTS["episodes_per_task"])
     p.add_argument("--sets", default=DEFAULTS["sets"],
                    help="Sets trained on: d-inbc plus any of aux-b's obj_loc, obj_det, act_pred, fut_pred.")
+    p.add_argument("--mix", action="store_true", default=DEFAULTS["mix"],
+                   help="LLaRA's 1:1 mix: each auxiliary set capped at the D-inBC count (`vimagen convert --mix`), "
+                        "instead of all of aux-b's samples beside D-inBC.")
     p.add_argument("--preset", default=DEFAULTS["preset"], help="make-model preset (tiny, small, base, large).")
     p.add_argument("--tokenizer", default=DEFAULTS["tokenizer"], choices=TOKENIZER_STYLES,
                    help="make-model's tokenizer style (words: one token per word wherever it stands).")
@@ -184,15 +188,18 @@ def main(argv: list[str] | None = None) -> None:
                                       "--out", str(work / "episodes"), "--workers", str(args.workers)])
     stages.run("generate", vimagen + ["generate", "--tasks", args.tasks, "--n", str(10 * n_tasks), "--seed",
                                       str(HELD_OUT_SEED), "--out", str(work / "held-out-episodes"), "--workers", "1"])
-    stages.run("convert", vimagen + ["convert", str(work / "episodes"), "--format", "d-inbc", "--out",
-                                     str(work / "d-inbc"), "--workers", str(args.workers)])
+    mixed = args.mix and bool(aux or args.grounding_weight)  # aux-b --mix then holds the D-inBC samples
+    if not mixed:
+        stages.run("convert", vimagen + ["convert", str(work / "episodes"), "--format", "d-inbc", "--out",
+                                         str(work / "d-inbc"), "--workers", str(args.workers)])
     stages.run("convert", vimagen + ["convert", str(work / "held-out-episodes"), "--format", "d-inbc", "--out",
                                      str(work / "held-out"), "--workers", "1"])
     data = [work / "d-inbc"]
     if aux or args.grounding_weight:  # the grounding targets come from aux-b's obj_det boxes
+        data = [work / "aux-b-mix"] if mixed else data + [work / "aux-b"]
         stages.run("convert", vimagen + ["convert", str(work / "episodes"), "--format", "aux-b", "--out",
-                                         str(work / "aux-b"), "--workers", str(args.workers)])
-        data.append(work / "aux-b")
+                                         str(data[-1]), "--workers", str(args.workers),
+                                         *(["--mix"] if mixed else [])])
     model = work / "model"
     if not (model / "config.json").exists():
         size = [f"--{k.replace('_', '-')}={v}" for k in ("hidden", "layers", "heads", "image_size", "downsample_ratio")
