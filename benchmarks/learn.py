@@ -33,7 +33,7 @@ HELD_OUT_SEED = 100_000  # train-partition seeds far from the training blocks (0
 DEFAULTS = dict(
     preset="small", tokenizer="phrases", episodes_per_task=1000, sets="d-inbc,obj_loc", batch=8, lr=1.5e-3,
     warmup=0.03, train_minutes=90.0, max_steps=38000, grounding_weight=1.0, eval_every=2500, eval_episodes=20,
-    loop_episodes=2, mix=False,
+    loop_episodes=2, mix=False, group_by_length=False,
 )
 
 
@@ -91,7 +91,7 @@ def curve(run: Path) -> list[dict]:
 def report(args, stages: Stages, work: Path) -> str:
     before, after = eval_figures(work / "eval-untrained"), eval_figures(work / "eval-trained")
     lines = [f"# Learning loop ({args.preset}, {args.episodes_per_task} episodes per task, sets {args.sets}"
-             f"{' (1:1 mix)' if args.mix else ''}, "
+             f"{' (1:1 mix)' if args.mix else ''}{', grouped by length' if args.group_by_length else ''}, "
              f"batch {args.batch}, lr {args.lr}, grounding weight {args.grounding_weight}, seed {args.seed}, "
              f"device {args.device})", "",
              f"Closed loop: L1, {args.eval_episodes} episodes per task, seeds {args.first_seed}.. "
@@ -145,6 +145,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--mix", action="store_true", default=DEFAULTS["mix"],
                    help="LLaRA's 1:1 mix: each auxiliary set capped at the D-inBC count (`vimagen convert --mix`), "
                         "instead of all of aux-b's samples beside D-inBC.")
+    p.add_argument("--group-by-length", action="store_true", default=DEFAULTS["group_by_length"],
+                   help="Batches of samples of like length (the Trainer's group_by_length): less padding per step.")
     p.add_argument("--preset", default=DEFAULTS["preset"], help="make-model preset (tiny, small, base, large).")
     p.add_argument("--tokenizer", default=DEFAULTS["tokenizer"], choices=TOKENIZER_STYLES,
                    help="make-model's tokenizer style (words: one token per word wherever it stands).")
@@ -224,6 +226,8 @@ def main(argv: list[str] | None = None) -> None:
                        "--eval_tasks", args.tasks, "--eval_episodes", str(args.loop_episodes),
                        "--eval_first_seed", str(args.first_seed + 10_000), "--dataloader_num_workers", "0"]
     train += ["--bf16", "True"] if args.device == "cuda" else ["--use_cpu", "True"]
+    if args.group_by_length:
+        train += ["--train_sampling_strategy", "group_by_length"]
     if not (run / "model.safetensors").exists():
         stages.run("train", train)
     stages.run("eval trained", vimagen + ["eval", "--policy", f"litevlp:{run}", *common_eval,

@@ -188,14 +188,16 @@ def test_learn_benchmark_mix_trains_on_llara_s_one_to_one_mix(tmp_path):
     work = tmp_path / "work"
     cmd = [sys.executable, str(ROOT / "benchmarks" / "learn.py"), "--work", str(work), "--tasks", "rotate",
            "--episodes-per-task", "2", "--preset", "tiny", "--max-steps", "2", "--batch", "2", "--eval-every", "2",
-           "--eval-episodes", "1", "--loop-episodes", "1", "--workers", "1", "--sets", "d-inbc,obj_loc", "--mix"]
+           "--eval-episodes", "1", "--loop-episodes", "1", "--workers", "1", "--sets", "d-inbc,obj_loc", "--mix",
+           "--group-by-length"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     assert not (work / "d-inbc").exists()
     sets = [s for f in sorted((work / "aux-b-mix").glob("*.parquet")) for s in pq.read_table(f)["set"].to_pylist()]
     assert sets.count("obj_loc") <= sets.count("d-inbc") == 2
     train = next(ln for ln in (work / "learn.log").read_text().splitlines() if ln.startswith("$ litevlp-train train"))
-    assert f"--data {work / 'aux-b-mix'} --model" in train and "(1:1 mix)" in (work / "report.md").read_text()
+    assert f"--data {work / 'aux-b-mix'} --model" in train and "--train_sampling_strategy group_by_length" in train
+    assert "(1:1 mix), grouped by length" in (work / "report.md").read_text()
 
 
 def test_wilson_interval():
