@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import torch
 from transformers import TrainerCallback
+from transformers.trainer_callback import ExportableState
 
 from .data import IGNORE_INDEX, ChatEncoder, Encoded
 
@@ -220,17 +221,30 @@ class EvalDuringTraining(TrainerCallback):
         return logs
 
 
-class TimeBudget(TrainerCallback):
-    """Stop once `minutes` of training have passed (the run's final model is still written)."""
+class TimeBudget(TrainerCallback, ExportableState):
+    """Stop once `minutes` of training have passed (the run's final model is still written).
 
-    def __init__(self, minutes: float):
+    The time spent is kept in each checkpoint's trainer_state.json (`stateful_callbacks`), so a run that is stopped
+    and resumed trains for the budget it was given in all, not for a fresh budget after every resume."""
+
+    def __init__(self, minutes: float, spent: float = 0.0):
         self.seconds = minutes * 60
+        self.spent = spent  # seconds of training before this process began (read from the resumed checkpoint)
         self.t0 = None
 
     def on_train_begin(self, args, state, control, **kwargs):
+        saved = state.stateful_callbacks.get(type(self).__name__)  # the checkpoint's state when resuming
+        saved = saved[0] if isinstance(saved, list) else saved
+        self.spent = float((saved or {}).get("attributes", {}).get("spent", 0.0))
         self.t0 = time.perf_counter()
 
+    def elapsed(self) -> float:
+        return self.spent + (time.perf_counter() - self.t0 if self.t0 is not None else 0.0)
+
+    def state(self) -> dict:
+        return {"args": {"minutes": self.seconds / 60}, "attributes": {"spent": self.elapsed()}}
+
     def on_step_end(self, args, state, control, **kwargs):
-        if self.t0 is not None and time.perf_counter() - self.t0 > self.seconds:
+        if self.t0 is not None and self.elapsed() > self.seconds:
             control.should_training_stop = True
             control.should_save = True

@@ -136,6 +136,34 @@ def test_training_logs_held_out_and_closed_loop_figures_and_stops_at_its_budget(
     assert (budget / "model.safetensors").exists()
 
 
+def test_a_resumed_run_keeps_the_time_budget_it_was_given(model, d_inbc, tmp_path):
+    """The time spent is saved with each checkpoint; a resume counts it, so stopping and resuming a 90-minute run
+    does not give it a fresh 90 minutes (learn.py's budget would then mean nothing)."""
+    from transformers import TrainerControl, TrainerState
+
+    from litevlp_train.callbacks import TimeBudget
+
+    out = tmp_path / "run"
+    train(*parse(["--model", str(model), "--data", str(d_inbc), "--output_dir", str(out), "--moc", "False",
+                  "--max_steps", "2", "--per_device_train_batch_size", "2", "--save_steps", "2",
+                  "--use_cpu", "True", "--time_budget_minutes", "60"]))
+    saved = json.loads((out / "checkpoint-2" / "trainer_state.json").read_text())["stateful_callbacks"]["TimeBudget"]
+    assert saved["args"] == {"minutes": 60} and 0 < saved["attributes"]["spent"] < 600
+
+    state = TrainerState.load_from_json(str(out / "checkpoint-2" / "trainer_state.json"))  # what a resume reads
+    state.stateful_callbacks["TimeBudget"]["attributes"]["spent"] = 60 * 60 - 0.5  # half a second of budget left
+    budget, control = TimeBudget(60), TrainerControl()
+    budget.on_train_begin(None, state, control)
+    budget.on_step_end(None, state, control)
+    assert not control.should_training_stop and budget.elapsed() >= 60 * 60 - 0.5
+    budget.t0 -= 1.0  # one more second of training
+    budget.on_step_end(None, state, control)
+    assert control.should_training_stop and control.should_save
+    fresh = TimeBudget(60)  # a run that starts from nothing has its whole budget
+    fresh.on_train_begin(None, TrainerState(stateful_callbacks=[TimeBudget(60)]), TrainerControl())
+    assert fresh.elapsed() < 1.0
+
+
 def test_unknown_set_and_bad_eval_options_are_refused(model, d_inbc, tmp_path):
     with pytest.raises(DataError, match="--sets obj_loc not in the data"):
         train(*parse(["--model", str(model), "--data", str(d_inbc), "--output_dir", str(tmp_path / "a"),
