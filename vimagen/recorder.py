@@ -193,8 +193,7 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> bool:
         tmp.write_text(text)
         os.replace(tmp, path)
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        tmp.unlink(missing_ok=True)
     return True
 
 

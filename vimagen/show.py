@@ -137,5 +137,4 @@ def write_image(path: str | Path, rgb: np.ndarray) -> None:
     except OSError as err:  # name the file asked for, not the temporary
         raise OSError(err.errno, err.strerror, str(path)) from None
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        tmp.unlink(missing_ok=True)

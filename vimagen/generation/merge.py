@@ -80,5 +80,4 @@ def _place(src: Path, dst: Path) -> None:
             shutil.copyfile(src, tmp)
         os.replace(tmp, dst)
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        tmp.unlink(missing_ok=True)
