@@ -73,18 +73,32 @@ def eval_figures(out: Path) -> dict:
     return tasks
 
 
-def curve(run: Path) -> list[dict]:
-    """The eval_* entries of the run's log history (trainer_state.json of the final model or last checkpoint)."""
+def _states(run: Path) -> list[Path]:
+    """trainer_state.json of the final model, then of the checkpoints from the newest: those that exist."""
     states = [run / "trainer_state.json"] + sorted(run.glob("checkpoint-*/trainer_state.json"),
                                                    key=lambda p: -int(p.parent.name.split("-")[-1]))
-    for state in states:
-        if state.exists():
-            history = json.loads(state.read_text())["log_history"]
-            loss = {h["step"]: h["loss"] for h in history if "loss" in h}
-            rows = [h for h in history if any(k.startswith("eval_") for k in h)]
-            for r in rows:
-                r["train_loss"] = loss.get(r["step"], loss.get(max((s for s in loss if s <= r["step"]), default=0)))
-            return rows
+    return [s for s in states if s.exists()]
+
+
+def trained_seconds(run: Path) -> float | None:
+    """The training clock of the time budget (litevlp_train.callbacks.TimeBudget) at the newest saved state: every
+    invocation's training together, where the time split counts only this one's."""
+    for state in _states(run):
+        saved = json.loads(state.read_text()).get("stateful_callbacks", {}).get("TimeBudget")
+        if saved:
+            return float((saved[0] if isinstance(saved, list) else saved)["attributes"]["spent"])
+    return None
+
+
+def curve(run: Path) -> list[dict]:
+    """The eval_* entries of the run's log history (trainer_state.json of the final model or last checkpoint)."""
+    for state in _states(run)[:1]:
+        history = json.loads(state.read_text())["log_history"]
+        loss = {h["step"]: h["loss"] for h in history if "loss" in h}
+        rows = [h for h in history if any(k.startswith("eval_") for k in h)]
+        for r in rows:
+            r["train_loss"] = loss.get(r["step"], loss.get(max((s for s in loss if s <= r["step"]), default=0)))
+        return rows
     return []
 
 
@@ -132,6 +146,9 @@ def report(args, stages: Stages, work: Path) -> str:
               "| stage | seconds | share |", "|---|---|---|"]
     lines += [f"| {k} | {v:.0f} | {100 * v / max(total, 1e-9):.0f} % |" for k, v in stages.times.items()]
     lines.append(f"| total | {total:.0f} | |")
+    if (spent := trained_seconds(work / "run")) is not None:
+        lines += ["", f"Training clock over every invocation (the time budget's count, resumes included): {spent:.0f} s "
+                  f"({spent / 60:.1f} min of {args.train_minutes:g})."]
     return "\n".join(lines) + "\n"
 
 

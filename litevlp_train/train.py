@@ -402,6 +402,8 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
 def save_final(trainer: Trainer, encoder: ChatEncoder, out: Path) -> None:
     """The final model into OUT itself, written to a temporary directory first, then moved file by file. Every
     process calls it (FSDP and DeepSpeed gather the weights); the main one writes."""
+    from transformers.trainer_callback import ExportableState
+
     from .tiny import save_processor
 
     tmp = out / ".final.tmp"
@@ -411,6 +413,9 @@ def save_final(trainer: Trainer, encoder: ChatEncoder, out: Path) -> None:
     if not trainer.is_world_process_zero():
         return
     save_processor(tmp, encoder.tokenizer, encoder.image_processor, encoder.image_seq_length)
+    for cb in trainer.callback_handler.callbacks:  # the time budget's clock as it ends (checkpoints hold earlier ones)
+        if isinstance(cb, ExportableState):
+            trainer.state.stateful_callbacks[type(cb).__name__] = cb.state()
     trainer.state.save_to_json(str(tmp / "trainer_state.json"))  # the whole log history: the learning curve
     if is_lora(trainer.model):
         trained_on(trainer.model).write(tmp)

@@ -2,6 +2,7 @@
 --first-seed and benchmarks/learn.py end to end on the tiny preset."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -201,6 +202,12 @@ def test_learn_benchmark_runs_the_whole_loop_on_the_tiny_preset(tmp_path):
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     report = (work / "report.md").read_text()
     assert "| rotate |" in report and "| **mean** |" in report and "| train |" in report
+    clock = re.search(r"Training clock over every invocation .*: (\d+) s \((\d+\.\d) min of 90\)", report)
+    assert clock and float(clock[2]) < 15, report[-400:]
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from learn import trained_seconds
+
+    assert 0 < trained_seconds(work / "run") < 900  # the final model's state holds the clock as training ended
     data = json.loads((work / "report.json").read_text())
     assert data["trained"]["rotate"]["n"] == 1 and [r["step"] for r in data["curve"]] == [2, 4]
     # Resumable: the same command again reruns nothing and prints the same table.
