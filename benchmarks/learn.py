@@ -83,23 +83,25 @@ def _states(run: Path) -> list[Path]:
 def trained_seconds(run: Path) -> float | None:
     """The training clock of the time budget (litevlp_train.callbacks.TimeBudget) at the newest saved state: every
     invocation's training together, where the time split counts only this one's."""
+    from litevlp_train.callbacks import TimeBudget
+
     for state in _states(run):
-        saved = json.loads(state.read_text()).get("stateful_callbacks", {}).get("TimeBudget")
-        if saved:
-            return float((saved[0] if isinstance(saved, list) else saved)["attributes"]["spent"])
+        if (spent := TimeBudget.spent_in(json.loads(state.read_text()).get("stateful_callbacks", {}))) is not None:
+            return spent
     return None
 
 
 def curve(run: Path) -> list[dict]:
     """The eval_* entries of the run's log history (trainer_state.json of the final model or last checkpoint)."""
-    for state in _states(run)[:1]:
-        history = json.loads(state.read_text())["log_history"]
-        loss = {h["step"]: h["loss"] for h in history if "loss" in h}
-        rows = [h for h in history if any(k.startswith("eval_") for k in h)]
-        for r in rows:
-            r["train_loss"] = loss.get(r["step"], loss.get(max((s for s in loss if s <= r["step"]), default=0)))
-        return rows
-    return []
+    states = _states(run)
+    if not states:
+        return []
+    history = json.loads(states[0].read_text())["log_history"]
+    loss = {h["step"]: h["loss"] for h in history if "loss" in h}
+    rows = [h for h in history if any(k.startswith("eval_") for k in h)]
+    for r in rows:
+        r["train_loss"] = loss.get(r["step"], loss.get(max((s for s in loss if s <= r["step"]), default=0)))
+    return rows
 
 
 def report(args, stages: Stages, work: Path) -> str:

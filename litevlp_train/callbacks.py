@@ -232,10 +232,15 @@ class TimeBudget(TrainerCallback, ExportableState):
         self.spent = spent  # seconds of training before this process began (read from the resumed checkpoint)
         self.t0 = None
 
-    def on_train_begin(self, args, state, control, **kwargs):
-        saved = state.stateful_callbacks.get(type(self).__name__)  # the checkpoint's state when resuming
+    @classmethod
+    def spent_in(cls, stateful_callbacks: dict) -> float | None:
+        """The seconds a saved trainer state's budget had spent (None where the run had no budget)."""
+        saved = stateful_callbacks.get(cls.__name__)
         saved = saved[0] if isinstance(saved, list) else saved
-        self.spent = float((saved or {}).get("attributes", {}).get("spent", 0.0))
+        return float(saved.get("attributes", {}).get("spent", 0.0)) if saved else None
+
+    def on_train_begin(self, args, state, control, **kwargs):
+        self.spent = self.spent_in(state.stateful_callbacks) or 0.0  # the checkpoint's clock when resuming
         self.t0 = time.perf_counter()
 
     def elapsed(self) -> float:
