@@ -38,10 +38,12 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=4)
     ap.add_argument("--format", default="d-inbc")
     ap.add_argument("--noise", default="")
+    ap.add_argument("--record", default="policy", choices=("policy", "full"),
+                    help="what each episode's record holds (vimagen eval --record)")
     ap.add_argument("--render-unit", type=Path, default=DEFAULT_UNIT)
     args = ap.parse_args()
     policy = load_policy(args.policy)
-    options = EvalOptions(args.format, noise=parse_noise(args.noise))
+    options = EvalOptions(args.format, noise=parse_noise(args.noise), record=args.record)
     units = [render_unit(args.render_unit)]
     world = World()
     rows, per_step = [], []

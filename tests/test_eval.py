@@ -50,7 +50,10 @@ def test_eval_records_are_a_dataset_that_show_draws(oracle_eval, tmp_path):
     ds = load_dataset("parquet", data_files=shards, split="train")
     row = ds[0]
     assert row["success"] and row["parse_failures"] == 0 and row["policy"] == "oracle" and row["format"] == "d-inbc"
-    assert row["steps"] == len(row["actions"]) == len(row["observations"]) - 1 == len(row["step_records"])
+    # the default record holds what the policy saw: one front view per request, none after the last action
+    assert row["steps"] == len(row["actions"]) == len(row["observations"]) == len(row["step_records"])
+    assert all(o["rgb_front"] is not None and o["rgb_top"] is None for o in row["observations"])
+    assert all(a["rgb_front"] is not None and a["rgb_top"] is None for a in row["prompt_assets"])
     first = row["step_records"][0]
     assert first["request_id"] == f"{row['episode_id']}_0" and first["answer"].startswith("Step 1: ")
     assert first["action"]["pose0_position"] is not None and first["latency_s"] >= 0
@@ -72,6 +75,61 @@ def test_eval_resumes_and_refuses_other_options(oracle_eval):
     assert again.exit_code == 0 and shard.exists()
     other = runner.invoke(app, [*args[:-2], "--max-steps", "3", "--out", str(out)])
     assert other.exit_code == 2 and "other options" in other.output and "max_steps: 8 -> 3" in other.output
+    other = runner.invoke(app, [*args, "--record", "full"])
+    assert other.exit_code == 2 and "record: policy -> full" in other.output
+
+
+def test_an_evaluation_made_before_record_was_an_option_resumes_as_full(oracle_eval, tmp_path):
+    """eval.json written before --record has no such key: those runs recorded everything, so they resume with
+    --record full and are refused, naming the option, with the new default."""
+    import shutil
+
+    out, args, _ = oracle_eval
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    meta = json.loads((old / "eval.json").read_text())
+    del meta["config"]["record"]
+    (old / "eval.json").write_text(json.dumps(meta))
+    other = runner.invoke(app, [*args[:-1], str(old)])
+    assert other.exit_code == 2 and "record: full -> policy" in other.output, other.output
+    again = runner.invoke(app, [*args[:-1], str(old), "--record", "full"])
+    assert again.exit_code == 0 and "already complete" in again.output, again.output
+
+
+@pytest.mark.parametrize("task,partition", [("visual_manipulation", "L1"), ("rearrange", "L1"),
+                                            ("follow_order", "L1"), ("sweep_without_exceeding", "L1")])
+def test_the_policy_record_is_the_full_one_less_what_no_request_read(world, task, partition):
+    """--record policy renders neither the top view nor the scene after the last action; the episode, its
+    requests, answers and front views are those of --record full, byte for byte."""
+    from vimagen.sim.world import VIEWS
+
+    oracle = load_policy("oracle")
+    seen = {"policy": [], "full": []}
+
+    def policy(record):
+        def answer(request):
+            seen[record].append(request)
+            return oracle(request)
+
+        answer.uses_oracle = True  # the oracle plans from the hint the loop hands it
+        return answer
+
+    light = evaluate_episode(world, task, partition, 200_000, policy("policy"), EvalOptions("d-inbc"))
+    full = evaluate_episode(world, task, partition, 200_000, policy("full"), EvalOptions("d-inbc", record="full"))
+    assert world.views == VIEWS  # the world is handed back as it was lent
+    assert light.success and full.success
+    assert [s.answer for s in light.steps] == [s.answer for s in full.steps]
+    assert [r.human for r in seen["policy"]] == [r.human for r in seen["full"]]
+    assert all(np.array_equal(a, b) for ra, rb in zip(seen["policy"], seen["full"])
+               for a, b in zip(ra.images, rb.images))
+    assert len(full.episode.observations) == len(full.steps) + 1
+    assert len(light.episode.observations) == len(light.steps)
+    pairs = list(zip(light.episode.observations, full.episode.observations)) + \
+        [(a.image, b.image) for a, b in zip(light.episode.prompt_assets, full.episode.prompt_assets)]
+    for a, b in pairs:
+        assert np.array_equal(a.rgb_front, b.rgb_front) and np.array_equal(a.segm_front, b.segm_front)
+        assert a.rgb_top is None and a.segm_top is None and b.rgb_top is not None
+    assert [o.pose_after for o in light.episode.objects] == [o.pose_after for o in full.episode.objects]
 
 
 @pytest.mark.parametrize("task,partition", [("follow_order", "L1"), ("rearrange_then_restore", "L2"),

@@ -78,7 +78,9 @@ def decode_png(data: bytes) -> np.ndarray:
 
 
 def _views(obs: Observation) -> dict:
-    return {k: {"bytes": encode_png(getattr(obs, k)), "path": None} for k in VIEWS}
+    """The observation's four images as PNG; a view it does not hold (None) is a null image."""
+    return {k: None if getattr(obs, k) is None else {"bytes": encode_png(getattr(obs, k)), "path": None}
+            for k in VIEWS}
 
 
 def _pose(pose: Pose) -> dict:

@@ -80,10 +80,13 @@ class Action:
 
 @dataclass
 class Observation:
-    rgb_front: np.ndarray
-    rgb_top: np.ndarray
-    segm_front: np.ndarray
-    segm_top: np.ndarray
+    """Both cameras' RGB and segmentation frames. A generated episode holds all four; an evaluation recorded with
+    `--record policy` holds the front view alone, its top-view fields None."""
+
+    rgb_front: np.ndarray | None
+    rgb_top: np.ndarray | None
+    segm_front: np.ndarray | None
+    segm_top: np.ndarray | None
 
 
 @dataclass

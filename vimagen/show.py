@@ -90,6 +90,11 @@ def _row(tiles: list[np.ndarray], width: int) -> np.ndarray:
     return row
 
 
+def _views(cells: dict) -> list[str]:
+    """The views an observation or prompt asset holds: both, or the front alone (`vimagen eval --record policy`)."""
+    return [v for v in ("front", "top") if cells.get(f"rgb_{v}") is not None]
+
+
 def contact_sheet(row: dict) -> np.ndarray:
     """An RGB image of the episode `row` (as read by vimagen.dataset)."""
     width = 4 * 256 + 3 * _PAD
@@ -104,12 +109,12 @@ def contact_sheet(row: dict) -> np.ndarray:
     effector = row.get("end_effector")
     blocks = [text, legend(width, END_EFFECTORS[effector] if isinstance(effector, int) else effector)]
     assets = [_label(_image(a[f"rgb_{v}"], f"prompt asset {a['name']} {v}"), f"{{{a['name']}}} {a['type']} {v}")
-              for a in row["prompt_assets"] for v in ("front", "top")]
+              for a in row["prompt_assets"] for v in _views(a)]
     for i in range(0, len(assets), 4):
         blocks.append(_row(assets[i: i + 4], width))
     for t, obs in enumerate(row["observations"]):
         tiles = []
-        for view in ("front", "top"):
+        for view in _views(obs):
             img = _image(obs[f"rgb_{view}"], f"observation {t} {view}").copy()
             if t < len(row["actions"]):
                 _draw_action(img, view, row["actions"][t], t)

@@ -39,6 +39,9 @@ SystemPrompt = Annotated[str, typer.Option(help="openai: a system message sent b
 ApiKey = Annotated[str, typer.Option(envvar="OPENAI_API_KEY", show_envvar=True,
                                      help="openai: the server's API key (default: $OPENAI_API_KEY, else none).")]
 ForceFormat = Annotated[bool, typer.Option("--force-format", help=FORCE_HELP)]
+Record = Annotated[str, typer.Option(help="What each episode's record holds: policy (the front views the policy was "
+                                          "shown, the cheap default) or full (both views of every observation, the "
+                                          "scene after the last action included, as generate records).")]
 DEFAULT_WORKERS = min(2, os.cpu_count() or 1)
 
 
@@ -184,6 +187,7 @@ def eval_command(
     max_tokens: MaxTokens = None,
     system_prompt: SystemPrompt = "",
     api_key: ApiKey = None,
+    record: Record = "policy",
 ) -> None:
     """Evaluate a policy in closed loop on the evaluation partitions: success per task and partition."""
     from detectors import NoiseError, parse_noise
@@ -199,7 +203,7 @@ def eval_command(
         config = EvalConfig(policy, _split(partitions, "--partitions"), episodes, _split(tasks), model,
                             request["format"], max_steps, on_parse_error, spec.text(), spec.on,
                             request["image_order"], request["max_history"], first_seed=first_seed,
-                            max_tokens=max_tokens, system_prompt=system_prompt)
+                            max_tokens=max_tokens, system_prompt=system_prompt, record=record)
         options = _policy_options(model, seed, timeout, retries, api_key)
         workers = check_workers(workers)
         check_backend(backend, workers, ray_address)
@@ -249,6 +253,7 @@ def sweep_command(
     system_prompt: SystemPrompt = "",
     api_key: ApiKey = None,
     force_format: ForceFormat = False,
+    record: Record = "policy",
 ) -> None:
     """Run the evaluation at every level of one noise kind: a success table (CSV, Markdown) and a plot."""
     from detectors import NoiseError, parse_noise
@@ -265,7 +270,7 @@ def sweep_command(
         base = EvalConfig(policy, _split(partitions, "--partitions"), episodes, _split(tasks), model,
                           request["format"], max_steps, on_parse_error, spec.text(), spec.on,
                           request["image_order"], request["max_history"], max_tokens=max_tokens,
-                          system_prompt=system_prompt)
+                          system_prompt=system_prompt, record=record)
         options = _policy_options(model, seed, timeout, retries, api_key)
         workers = check_workers(workers)
         check_backend(backend, workers, ray_address)

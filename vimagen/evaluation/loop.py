@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -27,9 +27,13 @@ from vimagen.evaluation.policies.base import OracleHint, Policy, PolicyUnreachab
 from vimagen.records import IDENTITY, Action, Episode, yaw_quaternion
 from vimagen.rng import stable_hash
 from vimagen.sim.episode import EpisodeState, run_episode
-from vimagen.sim.world import World
+from vimagen.sim.world import VIEWS, World
 
 PARSE_ERROR_MODES = ("fail", "random")
+# What an evaluated episode's record holds: "policy", what the policy was shown (the front view of every observation
+# it was asked on, and of the prompt assets); "full", what `vimagen generate` records (both views of every
+# observation, the scene after the last action included). Success is read from the poses: the same either way.
+RECORDS = ("policy", "full")
 DEFAULT_MAX_STEPS = 8  # LLaRA's evaluation budget
 BUDGET_SPENT = "step budget spent"
 POLICY_ERROR = "policy error"
@@ -45,6 +49,7 @@ class EvalOptions:
         on_parse_error: "fail" (the episode ends as failed) or "random" (LLaRA's random action).
         noise: detector noise on the request's descriptions (detectors.noise).
         image_order, max_history: litevlp-m's image layout, as in `vimagen convert`.
+        record: what the episode's record holds, "policy" or "full" (see RECORDS).
     """
 
     format: str = "d-inbc"
@@ -53,6 +58,7 @@ class EvalOptions:
     noise: NoiseSpec = field(default_factory=NoiseSpec)
     image_order: str = "collection"
     max_history: int = 4
+    record: str = "policy"
 
     def __post_init__(self) -> None:
         if self.format not in MAIN_FORMATS:
@@ -65,6 +71,9 @@ class EvalOptions:
             raise ValueError(f"unknown --image-order {self.image_order!r}; choose one of {', '.join(IMAGE_ORDERS)}")
         if self.max_history < 0:
             raise ValueError(f"--max-history must be >= 0 (got {self.max_history})")
+        if self.record not in RECORDS:
+            raise ValueError(f"unknown --record {self.record!r}; choose policy (the front views the policy was "
+                             "shown) or full (both views of every observation, the last one included)")
 
 
 @dataclass
@@ -225,7 +234,16 @@ def evaluate_episode(world: World, task: str, partition: str, seed: int, policy:
         ep.acts.append(text)
         return action
 
-    episode = run_episode(world, task, partition, seed, policy=act, max_steps=options.max_steps)
+    full = options.record == "full"
+    views, world.views = world.views, (VIEWS if full else ("front",))
+    try:
+        episode = run_episode(world, task, partition, seed, policy=act, max_steps=options.max_steps,
+                              observe_last=full)
+    finally:
+        world.views = views
+    if not full:  # object assets come from the world's cache with both views: keep the one the policy saw
+        episode.prompt_assets = [replace(a, image=replace(a.image, rgb_top=None, segm_top=None))
+                                 for a in episode.prompt_assets]
     failure = stop[0] if stop else episode.failure
     return EvalEpisode(task, partition, seed, episode.success, None if episode.success else failure, steps, episode,
                        spent[0], unreachable[0])

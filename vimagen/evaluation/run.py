@@ -66,6 +66,7 @@ class EvalConfig:
     version: str = GENERATOR_VERSION
     max_tokens: int | None = None  # openai / litevlp: the answer's token limit (None: the policy's own)
     system_prompt: str = ""  # openai: a system message before every request ("" : none, as LLaRA trains)
+    record: str = "policy"  # what a row holds: the front views the policy saw, or "full" (loop.RECORDS)
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
@@ -92,7 +93,7 @@ class EvalConfig:
 
     def options(self) -> EvalOptions:
         return EvalOptions(self.format, self.max_steps, self.on_parse_error, self.noise_spec(), self.image_order,
-                           self.max_history)
+                           self.max_history, self.record)
 
     def task_lists(self) -> dict[str, tuple[str, ...]]:
         """The tasks evaluated in each partition. Raises EvalError for an unknown task or a partition left empty."""
@@ -125,6 +126,7 @@ class EvalConfig:
         d = dict(d)
         d["partitions"], d["noise_on"] = tuple(d["partitions"]), tuple(d["noise_on"])
         d["tasks"] = None if d["tasks"] is None else tuple(d["tasks"])
+        d.setdefault("record", "full")  # evaluations made before --record recorded everything
         return cls(**d)
 
 
@@ -413,10 +415,11 @@ def prepare_output(out: Path, config: EvalConfig) -> dict:
             raise EvalError(f"output {out} already exists and is not an evaluation; choose another --out") from None
         if meta.get("kind") != KIND:
             raise EvalError(f"output {out} already exists and is not an evaluation; choose another --out")
-        if meta.get("config") != config.to_dict():
+        stored = {"record": "full", **(meta.get("config") or {})}  # made before --record: it recorded everything
+        if stored != config.to_dict():
             from vimagen.generation.manifest import differences
 
-            why = "; ".join(differences(meta.get("config") or {}, config.to_dict()))
+            why = "; ".join(differences(stored, config.to_dict()))
             raise EvalError(f"output {out} holds an evaluation with other options ({why}); resume it with its own "
                             "command, choose another --out, or remove it")
         for tmp in out.glob(TEMP_GLOB):

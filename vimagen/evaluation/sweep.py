@@ -105,8 +105,14 @@ def check_sweep_output(out: Path, meta: dict) -> None:
         except ValueError:
             raise EvalError(f"{path} is not valid JSON; remove the directory and run the sweep again") from None
         started = [p for p in out.iterdir() if p.is_dir()]  # a cell's evaluation directory
+        if isinstance(old, dict) and isinstance(old.get("base"), dict):  # made before --record: it recorded all
+            old["base"] = {"record": "full", **old["base"]}
         if old != meta and started:
-            raise EvalError(f"output {out} holds a sweep with other options; choose another --out or remove it")
+            from vimagen.generation.manifest import differences
+
+            why = "; ".join(differences(old if isinstance(old, dict) else {}, meta))
+            raise EvalError(f"output {out} holds a sweep with other options ({why}); choose another --out or "
+                            "remove it")
     elif out.is_dir() and any(out.iterdir()):
         raise EvalError(f"output {out} already exists and is not a sweep; choose another --out")
 

@@ -44,9 +44,14 @@ def make_task(world: World, task: str, partition: str, seed: int,
 
 
 def run_episode(world: World, task: str, partition: str, seed: int, policy: Policy | None = None,
-                max_steps: int | None = None, oracle_style: str = DEFAULT_ORACLE_STYLE) -> Episode:
+                max_steps: int | None = None, oracle_style: str = DEFAULT_ORACLE_STYLE,
+                observe_last: bool = True) -> Episode:
     """Play one episode. With no policy the task's oracle acts (in `oracle_style`, see tasks.base.ORACLE_STYLES;
     the scene does not depend on it). A policy returning None ends the episode.
+
+    With `observe_last` False, the world is observed only when another action is to be asked for: the scene after
+    the episode's last action is not rendered (success is read from the poses, never from the frames), and the
+    episode holds T observations for T actions instead of T + 1.
 
     Scene-building failures (no free spot) come back as an unsuccessful episode with its reason.
     """
@@ -69,8 +74,9 @@ def run_episode(world: World, task: str, partition: str, seed: int, policy: Poli
         moved = effectors.execute(world, action, t.end_effector)
         actions.append(action)
         t.after_action(action, moved)
-        observations.append(world.observe())
-        status = t.evaluate()
+        status = t.evaluate()  # reads poses only, so it may come before the frames
+        if observe_last or (not status.done and len(actions) < budget):
+            observations.append(world.observe())
     failure = status.failure
     if not status.success and failure is None:
         failure = "step budget spent" if len(actions) >= budget else "policy stopped"

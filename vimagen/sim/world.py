@@ -26,6 +26,7 @@ Y_BOUNDS = (-0.5, 0.5)
 WORKSPACE_CENTRE = (0.5, 0.0)
 TIME_STEP = 1.0 / 240.0
 PLANE_ID, TABLE_ID = 0, 1  # body ids after reset, also their segmentation values
+VIEWS = ("front", "top")  # what an observation holds: both cameras' RGB and segmentation
 NO_OBJECT = 255  # segmentation value of pixels showing nothing (object assets' background)
 # VIMA loads its UR5 (id 2) and the end effector's bodies (suction base and head, or the spatula) before the task's
 # objects, so those start at id 5 (suction) or 4 (spatula). We hold the same ids with empty bodies: no collision,
@@ -65,6 +66,7 @@ class World:
         self._asset_cache_size = asset_cache_size
         self.bodies: dict[int, _Body] = {}
         self._textures: dict[str, int] = {}
+        self.views: tuple[str, ...] = VIEWS  # the cameras `observe` renders (evaluation may record the front alone)
         self.reset()
 
     # ---------------------------------------------------------------- scene
@@ -241,8 +243,9 @@ class World:
         return _render(self.bc, camera, floor=True)
 
     def observe(self) -> Observation:
-        rgb_f, seg_f = self.render(CAMERAS["front"])
-        rgb_t, seg_t = self.render(CAMERAS["top"])
+        """The table seen by the cameras in `views`; a view left out is None in the observation."""
+        rgb_f, seg_f = self.render(CAMERAS["front"]) if "front" in self.views else (None, None)
+        rgb_t, seg_t = self.render(CAMERAS["top"]) if "top" in self.views else (None, None)
         return Observation(rgb_f, rgb_t, seg_f, seg_t)
 
     def render_object_asset(self, info: ObjectInfo, display_scale: float = 1.0, texture: str | None = None,
