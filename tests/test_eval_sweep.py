@@ -34,7 +34,14 @@ def test_sweep_writes_table_and_plot_and_resumes(tmp_path):
     again = runner.invoke(app, [*ARGS, "--out", str(out)])
     assert again.exit_code == 0 and shard.stat().st_mtime_ns == before
     other = runner.invoke(app, [*ARGS[:-4], "--episodes", "2", "--workers", "1", "--out", str(out)])
-    assert other.exit_code == 2 and "other options" in other.output
+    assert other.exit_code == 2 and "other options" in other.output and "base.episodes: 1 -> 2" in other.output
+    other = runner.invoke(app, [*ARGS, "--record", "full", "--out", str(out)])
+    assert other.exit_code == 2 and "base.record: policy -> full" in other.output
+    meta = json.loads((out / "sweep.json").read_text())
+    del meta["base"]["record"]  # a sweep made before --record: it recorded everything
+    (out / "sweep.json").write_text(json.dumps(meta))
+    other = runner.invoke(app, [*ARGS, "--out", str(out)])
+    assert other.exit_code == 2 and "base.record: full -> policy" in other.output
 
 
 def test_sweep_bad_input(tmp_path):
