@@ -33,7 +33,7 @@ HELD_OUT_SEED = 100_000  # train-partition seeds far from the training blocks (0
 DEFAULTS = dict(
     preset="small", tokenizer="phrases", episodes_per_task=1000, sets="d-inbc,obj_loc", batch=8, lr=1.5e-3,
     warmup=0.03, train_minutes=90.0, max_steps=38000, grounding_weight=1.0, eval_every=2500, eval_episodes=20,
-    loop_episodes=2, mix=False, group_by_length=False,
+    loop_episodes=2, mix=False, group_by_length=False, retry_samples=False,
 )
 
 
@@ -107,7 +107,8 @@ def curve(run: Path) -> list[dict]:
 def report(args, stages: Stages, work: Path) -> str:
     before, after = eval_figures(work / "eval-untrained"), eval_figures(work / "eval-trained")
     lines = [f"# Learning loop ({args.preset}, {args.episodes_per_task} episodes per task, sets {args.sets}"
-             f"{' (1:1 mix)' if args.mix else ''}{', grouped by length' if args.group_by_length else ''}, "
+             f"{' (1:1 mix)' if args.mix else ''}{', retry samples' if args.retry_samples else ''}"
+             f"{', grouped by length' if args.group_by_length else ''}, "
              f"batch {args.batch}, lr {args.lr}, grounding weight {args.grounding_weight}, seed {args.seed}, "
              f"device {args.device})", "",
              f"Closed loop: L1, {args.eval_episodes} episodes per task, seeds {args.first_seed}.. "
@@ -166,6 +167,9 @@ def main(argv: list[str] | None = None) -> None:
                         "instead of all of aux-b's samples beside D-inBC.")
     p.add_argument("--group-by-length", action="store_true", default=DEFAULTS["group_by_length"],
                    help="Batches of samples of like length (the Trainer's group_by_length): less padding per step.")
+    p.add_argument("--retry-samples", action="store_true", default=DEFAULTS["retry_samples"],
+                   help="Add D-inBC's retry samples (`vimagen convert --retry-samples`: the request after a missed "
+                        "pick, answered with the episode's own action) and train on their set d-inbc-retry.")
     p.add_argument("--preset", default=DEFAULTS["preset"], help="make-model preset (tiny, small, base, large).")
     p.add_argument("--tokenizer", default=DEFAULTS["tokenizer"], choices=TOKENIZER_STYLES,
                    help="make-model's tokenizer style (words: one token per word wherever it stands).")
@@ -210,12 +214,18 @@ def main(argv: list[str] | None = None) -> None:
     stages.run("generate", vimagen + ["generate", "--tasks", args.tasks, "--n", str(10 * n_tasks), "--seed",
                                       str(HELD_OUT_SEED), "--out", str(work / "held-out-episodes"), "--workers", "1"])
     mixed = args.mix and bool(aux or args.grounding_weight)  # aux-b --mix then holds the D-inBC samples
+    if mixed and args.retry_samples:
+        sys.exit("learn: --retry-samples and --mix do not go together (the mix's D-inBC samples have no retries)")
+    main_set = work / ("d-inbc-retry" if args.retry_samples else "d-inbc")
     if not mixed:
         stages.run("convert", vimagen + ["convert", str(work / "episodes"), "--format", "d-inbc", "--out",
-                                         str(work / "d-inbc"), "--workers", str(args.workers)])
+                                         str(main_set), "--workers", str(args.workers),
+                                         *(["--retry-samples"] if args.retry_samples else [])])
+    if args.retry_samples:
+        sets.append("d-inbc-retry")
     stages.run("convert", vimagen + ["convert", str(work / "held-out-episodes"), "--format", "d-inbc", "--out",
                                      str(work / "held-out"), "--workers", "1"])
-    data = [work / "d-inbc"]
+    data = [main_set]
     if aux or args.grounding_weight:  # the grounding targets come from aux-b's obj_det boxes
         data = [work / "aux-b-mix"] if mixed else data + [work / "aux-b"]
         stages.run("convert", vimagen + ["convert", str(work / "episodes"), "--format", "aux-b", "--out",

@@ -89,6 +89,12 @@ def convert(
     noise_on: str = typer.Option(
         None, "--noise-on", help="Which descriptions --noise degrades: prompt, observations (default both)."
     ),
+    retry_samples: bool = typer.Option(
+        False,
+        "--retry-samples",
+        help="d-inbc, inbc, litevlp-s: add, per suction action, the request after a missed pick (the miss in the "
+        "history, the same image), answered with that action (set <format>-retry).",
+    ),
 ) -> None:
     """Convert recorded episodes to a conversation dataset (Parquet shards with Features + meta.json)."""
     from vimagen.cliutil import UsageError, check_apart, check_out_path, check_seed, check_workers, console
@@ -105,7 +111,8 @@ def convert(
         workers = check_workers(workers)
         check_out_path(out)
         check_apart(out, [dataset])
-        options = ConvertOptions(format, answer, image_order, max_history, mix, seed, noise, noise_on)
+        options = ConvertOptions(format, answer, image_order, max_history, mix, seed, noise, noise_on,
+                                 retry_samples or None)
         options.resolved()
     except (ConvertError, UsageError) as err:
         _fail(str(err))

@@ -34,6 +34,7 @@ from vimagen.recorder import file_sha256, write_json_atomic
 from .auxiliary import AUX_SETS, aux_samples
 from .episodes import ConvertError, DatasetError, check_actions, open_shard, read_episodes, shard_paths
 from .perception import Perception
+from .retries import RETRY_FORMATS, retry_samples
 from .samples import ANSWER_MODES, IMAGE_ORDERS, MAIN_FORMATS, main_samples
 from .writer import SampleShardWriter
 
@@ -59,6 +60,8 @@ class ConvertOptions:
         noise: main sets only: detector noise of the descriptions, e.g. "loc=0.5,drop=0.1" (detectors.noise);
             draws seeded per (episode, image), so a noisy set is the same on every run.
         noise_on: which descriptions the noise degrades: "prompt", "observations" or both (comma list).
+        retries: d-inbc, inbc, litevlp-s only: add one retry sample per suction action (converters.retries), in
+            the set "<format>-retry". None when off, so conversions made before it resume.
     """
 
     format: str
@@ -69,6 +72,7 @@ class ConvertOptions:
     seed: int = 0
     noise: str | None = None
     noise_on: str | None = None
+    retries: bool | None = None
 
     def resolved(self) -> ConvertOptions:
         """Checked options with the format's defaults filled in. Raises ConvertError."""
@@ -104,8 +108,11 @@ class ConvertOptions:
             except NoiseError as err:
                 raise ConvertError(str(err)) from None
             noise, noise_on = spec.text() or None, ",".join(spec.on) if spec.active else None
+        if self.retries and self.format not in RETRY_FORMATS:
+            raise ConvertError(f"--retry-samples applies to {', '.join(RETRY_FORMATS)} only (a request of "
+                               f"{self.format} is not one image)")
         return ConvertOptions(self.format, self.answer, image_order, max_history, self.mix, self.seed, noise,
-                              noise_on)
+                              noise_on, True if self.retries else None)
 
     def perception(self) -> Perception:
         """The detector of every description: exact boxes, with the options' noise."""
@@ -118,9 +125,9 @@ class ConvertOptions:
 def _reads(options: ConvertOptions) -> dict:
     """Which optional columns the format needs."""
     if options.format == "inbc":
-        return {}
+        return {"frame_segm": True} if options.retries else {}
     if options.format in ("d-inbc", "litevlp-s"):
-        return {"asset_segm": True}
+        return {"asset_segm": True, "frame_segm": bool(options.retries)}
     return {"asset_segm": True, "asset_rgb": True, "frame_segm": True}
 
 
@@ -148,6 +155,8 @@ def convert_shard(shard: Path, out: Path, options: ConvertOptions) -> dict[str, 
                         options.max_history or 0,
                     )
                 )
+                if options.retries:
+                    write(retry_samples(ep, options.format, options.perception(), options.answer))
         elif not options.mix:
             for ep in episodes:
                 for samples in aux_samples(ep, AUX_SETS[options.format], detector, options.seed).values():

@@ -150,18 +150,24 @@ def step_request(
     image_order: str = "collection",
     max_history: int = 4,
     with_detections: bool = False,
+    history: list[str] | None = None,
 ) -> StepRequest:
     """The request of action `step` of `ep` in format `fmt` (one of MAIN_FORMATS): the one function that writes
     the human turn and images of every training sample and of every step `vimagen eval` asks a policy.
 
     `acts` holds at least the texts of actions 0..step-1 (the history); `ep.frames` at least observations
-    0..step. `describer` locates the objects (and caches the episode's detections between steps)."""
+    0..step. `describer` locates the objects (and caches the episode's detections between steps). `history`,
+    single-image formats only, replaces the history `acts[:step]` (a retry sample's holds a miss more, see
+    converters.retries)."""
     action_format = ACTION_FORMAT[ep.end_effector]
     detections = describer.detections(step) if with_detections else None
     if fmt != "litevlp-m":
         prompt = rewrite_prompt(ep, None if fmt == "inbc" else describer)
         head = "<image0>\n<task>" + prompt + "</task>\n" + action_format
-        return StepRequest([frame_image(ep, step, "current")], head + history_text(acts, step), detections)
+        done = history_text(acts, step) if history is None else history_text(history, len(history))
+        return StepRequest([frame_image(ep, step, "current")], head + done, detections)
+    if history is not None:
+        raise ValueError("litevlp-m shows an image of every earlier action: its history cannot be given apart")
 
     goals = goal_assets(ep)
     interleaved = image_order == "interleaved"

@@ -235,6 +235,22 @@ def test_learn_benchmark_mix_trains_on_llara_s_one_to_one_mix(tmp_path):
     assert "(1:1 mix), grouped by length" in (work / "report.md").read_text()
 
 
+def test_learn_benchmark_retry_samples_train_on_their_set(tmp_path):
+    """--retry-samples: D-inBC is converted with its retry samples, and the trainer is told their set."""
+    work = tmp_path / "work"
+    cmd = [sys.executable, str(ROOT / "benchmarks" / "learn.py"), "--work", str(work), "--tasks", "rotate",
+           "--episodes-per-task", "2", "--preset", "tiny", "--max-steps", "2", "--batch", "2", "--eval-every", "2",
+           "--eval-episodes", "1", "--loop-episodes", "1", "--workers", "1", "--sets", "d-inbc", "--retry-samples"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    meta = json.loads((work / "d-inbc-retry" / "meta.json").read_text())
+    assert meta["options"]["retries"] is True and meta["sets"] == {"d-inbc": 2, "d-inbc-retry": 2}
+    train = next(ln for ln in (work / "learn.log").read_text().splitlines() if ln.startswith("$ litevlp-train train"))
+    assert f"--data {work / 'd-inbc-retry'} --data {work / 'aux-b'}" in train
+    assert "--sets d-inbc d-inbc-retry --freeze_vision" in train
+    assert "retry samples" in (work / "report.md").read_text()
+
+
 def test_wilson_interval():
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from learn import wilson

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -241,9 +241,6 @@ def evaluate_episode(world: World, task: str, partition: str, seed: int, policy:
                               observe_last=full)
     finally:
         world.views = views
-    if not full:  # object assets come from the world's cache with both views: keep the one the policy saw
-        episode.prompt_assets = [replace(a, image=replace(a.image, rgb_top=None, segm_top=None))
-                                 for a in episode.prompt_assets]
     failure = stop[0] if stop else episode.failure
     return EvalEpisode(task, partition, seed, episode.success, None if episode.success else failure, steps, episode,
                        spent[0], unreachable[0])

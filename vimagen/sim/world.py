@@ -262,16 +262,19 @@ class World:
         key = (info.shape, texture or info.texture, tuple(float(k * display_scale) for k in scale))
         cached = self._asset_cache.get(key)
         if cached is None:
-            cached = self._render_lone(*key)
-            self._asset_cache[key] = cached
+            cached = self._asset_cache[key] = {}
             if len(self._asset_cache) > self._asset_cache_size:
                 self._asset_cache.popitem(last=False)
         else:
             self._asset_cache.move_to_end(key)
-        (rgb_f, segm_f), (rgb_t, segm_t) = (view.expand(info.obj_id) for view in cached)
+        missing = [v for v in self.views if v not in cached]
+        if missing:  # only the views asked for are rendered (an evaluation's record may want the front alone)
+            cached.update(zip(missing, self._render_lone(*key, missing)))
+        (rgb_f, segm_f), (rgb_t, segm_t) = (cached[v].expand(info.obj_id) if v in self.views else (None, None)
+                                            for v in VIEWS)
         return Observation(rgb_f, rgb_t, segm_f, segm_t)
 
-    def _render_lone(self, shape: str, texture: str, scale3: tuple[float, float, float]):
+    def _render_lone(self, shape: str, texture: str, scale3: tuple[float, float, float], views: list[str]):
         if self._studio is None:
             self._studio = _connect()
         st = self._studio
@@ -284,7 +287,7 @@ class World:
                                   yaw_quaternion(ASSET_YAW))
         st.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1),
                              textureUniqueId=st.loadTexture(str(textures.texture_path(texture))))
-        return tuple(_LoneView.crop(*_render(st, cam), body) for cam in (CAMERAS["front"], CAMERAS["top"]))
+        return [_LoneView.crop(*_render(st, CAMERAS[view]), body) for view in views]
 
     def close(self) -> None:
         for client in (self.bc, self._studio):
