@@ -150,8 +150,8 @@ def report(args, stages: Stages, work: Path) -> str:
     lines += [f"| {k} | {v:.0f} | {100 * v / max(total, 1e-9):.0f} % |" for k, v in stages.times.items()]
     lines.append(f"| total | {total:.0f} | |")
     if (spent := trained_seconds(work / "run")) is not None:
-        lines += ["", f"Training clock over every invocation (the time budget's count, resumes included): {spent:.0f} s "
-                  f"({spent / 60:.1f} min of {args.train_minutes:g})."]
+        lines += ["", "Training clock over every invocation (the time budget's count, resumes included): "
+                  f"{spent:.0f} s ({spent / 60:.1f} min of {args.train_minutes:g})."]
     return "\n".join(lines) + "\n"
 
 

@@ -10,8 +10,9 @@ For every action `i` of a suction episode, one more sample with a miss inserted 
 table, which grasps nothing (`vimagen.sim.effectors.pick_place` only lets the scene settle when no movable object
 is under the point: objects move under a millimetre, a few dozen pixels change), a place anywhere and a turn. Its
 history is actions 0..i-1 and that miss, its image is observation i (the scene the miss leaves as it was), its
-answer the episode's own answer from action i on, numbered one later. The miss is written as `vimagen eval` writes an executed answer into the history, and drawn
-from a generator of (episode, action), so a conversion is the same on every run.
+answer the episode's own answer from action i on, numbered one later. The miss is written as `vimagen eval` writes
+an executed answer into the history, and drawn from a generator of (episode, action), so a conversion is the same
+on every run.
 
 Sweeps (the spatula) get none: a sweep on the bare table is a miss only if its path touches nothing, which the
 front view alone cannot tell.
