@@ -216,7 +216,9 @@ def _record(row: dict, ee_names: list[str], full: bool) -> EpisodeRecord:
     if len(frames) != len(actions) + 1:
         raise DatasetError(
             f"episode {row['episode_id']} has {len(frames)} observations for {len(actions)} "
-            "actions (expected one more observation than actions)"
+            "actions (expected one more observation than actions"
+            + ("; an evaluation's record keeps no scene after its last action unless made with `vimagen eval "
+               "--record full`)" if len(frames) == len(actions) else ")")
         )
     return EpisodeRecord(
         row["episode_id"],

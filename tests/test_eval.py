@@ -63,6 +63,14 @@ def test_eval_records_are_a_dataset_that_show_draws(oracle_eval, tmp_path):
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
+def test_a_policy_record_read_as_training_episodes_names_record_full(oracle_eval):
+    from converters.episodes import DatasetError
+
+    out, _, _ = oracle_eval
+    with pytest.raises(DatasetError, match=r"1 observations for 1 actions .*vimagen eval --record full"):
+        list(read_episodes(min(out.glob("visual_manipulation-*.parquet"))))
+
+
 def test_eval_resumes_and_refuses_other_options(oracle_eval):
     out, args, _ = oracle_eval
     shard = min(out.glob("*.parquet"))
