@@ -203,6 +203,9 @@ def main(argv: list[str] | None = None) -> None:
     if "d-inbc" not in sets or unknown:
         sys.exit("learn: --sets must hold d-inbc and only aux-b's obj_loc, obj_det, act_pred, fut_pred "
                  f"(got {args.sets})")
+    mixed = args.mix and bool(aux or args.grounding_weight)  # aux-b --mix then holds the D-inBC samples
+    if mixed and args.retry_samples:  # refused before anything is run
+        sys.exit("learn: --retry-samples and --mix do not go together (the mix's D-inBC samples have no retries)")
 
     work = args.work.resolve()
     work.mkdir(parents=True, exist_ok=True)
@@ -213,9 +216,6 @@ def main(argv: list[str] | None = None) -> None:
                                       "--out", str(work / "episodes"), "--workers", str(args.workers)])
     stages.run("generate", vimagen + ["generate", "--tasks", args.tasks, "--n", str(10 * n_tasks), "--seed",
                                       str(HELD_OUT_SEED), "--out", str(work / "held-out-episodes"), "--workers", "1"])
-    mixed = args.mix and bool(aux or args.grounding_weight)  # aux-b --mix then holds the D-inBC samples
-    if mixed and args.retry_samples:
-        sys.exit("learn: --retry-samples and --mix do not go together (the mix's D-inBC samples have no retries)")
     main_set = work / ("d-inbc-retry" if args.retry_samples else "d-inbc")
     if not mixed:
         stages.run("convert", vimagen + ["convert", str(work / "episodes"), "--format", "d-inbc", "--out",

@@ -124,10 +124,8 @@ class ConvertOptions:
 
 def _reads(options: ConvertOptions) -> dict:
     """Which optional columns the format needs."""
-    if options.format == "inbc":
-        return {"frame_segm": True} if options.retries else {}
-    if options.format in ("d-inbc", "litevlp-s"):
-        return {"asset_segm": True, "frame_segm": bool(options.retries)}
+    if options.format in ("inbc", "d-inbc", "litevlp-s"):  # retry samples read the frames' segmentation
+        return {"asset_segm": options.format != "inbc", "frame_segm": bool(options.retries)}
     return {"asset_segm": True, "asset_rgb": True, "frame_segm": True}
 
 

@@ -25,6 +25,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from vimagen.rng import stable_hash
+from vimagen.sim.world import TABLE_ID  # also the table's segmentation value
 
 from .actions import episode_action_texts, written_action_text
 from .episodes import ConvertError, EpisodeRecord
@@ -34,7 +35,6 @@ from .samples import Describer, Sample, answer_text, step_request
 
 RETRY_SUFFIX = "-retry"  # a retry sample's set: its format's name and this
 RETRY_FORMATS = ("d-inbc", "inbc", "litevlp-s")  # one image a request: the miss leaves it unchanged
-TABLE_SEGM = 1  # the table's segmentation value (vimagen.sim.world.TABLE_ID)
 MARGIN = 4  # pixels of bare table the miss's pick point keeps around it on every side
 TRIES = 200
 
@@ -48,7 +48,7 @@ def missed_pick(ep: EpisodeRecord, step: int) -> tuple[tuple[float, float], tupl
         x, y = rng.uniform(*X_BOUNDS), rng.uniform(*Y_BOUNDS)
         col, row = position_to_pixel(x, y)
         window = segm[max(row - MARGIN, 0): row + MARGIN + 1, max(col - MARGIN, 0): col + MARGIN + 1]
-        if window.size and (window == TABLE_SEGM).all():
+        if window.size and (window == TABLE_ID).all():
             place = position_to_image(rng.uniform(*X_BOUNDS), rng.uniform(*Y_BOUNDS))
             return position_to_image(x, y), place, int(rng.integers(-180, 180))
     raise ConvertError(f"episode {ep.key}: observation {step} shows no bare table for a missed pick in "

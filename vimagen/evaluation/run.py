@@ -46,6 +46,12 @@ class EvalError(ValueError):
     """A mistake in an evaluation's input or options, or an output that is not ours: one line."""
 
 
+def as_recorded(config: dict) -> dict:
+    """A stored evaluation config with the options added since it was written filled in as that run had them:
+    `record` "full", since evaluations made before --record recorded everything."""
+    return {"record": "full", **config}
+
+
 @dataclass(frozen=True)
 class EvalConfig:
     """Everything that decides an evaluation's records (worker counts, timeouts and retries do not)."""
@@ -123,10 +129,9 @@ class EvalConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> EvalConfig:
-        d = dict(d)
+        d = as_recorded(d)
         d["partitions"], d["noise_on"] = tuple(d["partitions"]), tuple(d["noise_on"])
         d["tasks"] = None if d["tasks"] is None else tuple(d["tasks"])
-        d.setdefault("record", "full")  # evaluations made before --record recorded everything
         return cls(**d)
 
 
@@ -415,7 +420,7 @@ def prepare_output(out: Path, config: EvalConfig) -> dict:
             raise EvalError(f"output {out} already exists and is not an evaluation; choose another --out") from None
         if meta.get("kind") != KIND:
             raise EvalError(f"output {out} already exists and is not an evaluation; choose another --out")
-        stored = {"record": "full", **(meta.get("config") or {})}  # made before --record: it recorded everything
+        stored = as_recorded(meta.get("config") or {})
         if stored != config.to_dict():
             from vimagen.generation.manifest import differences
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from detectors import check_level
 from detectors.noise import check_kind
-from vimagen.evaluation.run import EvalConfig, EvalError, EvalRun, backend_session, run_eval
+from vimagen.evaluation.run import EvalConfig, EvalError, EvalRun, as_recorded, backend_session, run_eval
 from vimagen.evaluation.summary import Summary, summarise, wilson
 from vimagen.recorder import write_json_atomic
 
@@ -105,8 +105,8 @@ def check_sweep_output(out: Path, meta: dict) -> None:
         except ValueError:
             raise EvalError(f"{path} is not valid JSON; remove the directory and run the sweep again") from None
         started = [p for p in out.iterdir() if p.is_dir()]  # a cell's evaluation directory
-        if isinstance(old, dict) and isinstance(old.get("base"), dict):  # made before --record: it recorded all
-            old["base"] = {"record": "full", **old["base"]}
+        if isinstance(old, dict) and isinstance(old.get("base"), dict):
+            old["base"] = as_recorded(old["base"])
         if old != meta and started:
             from vimagen.generation.manifest import differences
 
