@@ -32,8 +32,8 @@ HELD_OUT_SEED = 100_000  # train-partition seeds far from the training blocks (0
 # Chosen by measurement on the 2-core CPU machine (the runs are in the closing note of the learning-loop issue).
 DEFAULTS = dict(
     preset="small", tokenizer="phrases", episodes_per_task=1000, sets="d-inbc,obj_loc", batch=8, lr=1.5e-3,
-    warmup=0.03, train_minutes=90.0, max_steps=38000, grounding_weight=1.0, eval_every=2500, eval_episodes=20,
-    loop_episodes=2, mix=False, group_by_length=False, retry_samples=False,
+    warmup=0.03, train_minutes=90.0, max_steps=32000, grounding_weight=1.0, eval_every=2500, eval_episodes=20,
+    loop_episodes=2, mix=False, group_by_length=False, retry_samples=True,
 )
 
 
@@ -167,9 +167,10 @@ def main(argv: list[str] | None = None) -> None:
                         "instead of all of aux-b's samples beside D-inBC.")
     p.add_argument("--group-by-length", action="store_true", default=DEFAULTS["group_by_length"],
                    help="Batches of samples of like length (the Trainer's group_by_length): less padding per step.")
-    p.add_argument("--retry-samples", action="store_true", default=DEFAULTS["retry_samples"],
+    p.add_argument("--retry-samples", action=argparse.BooleanOptionalAction, default=DEFAULTS["retry_samples"],
                    help="Add D-inBC's retry samples (`vimagen convert --retry-samples`: the request after a missed "
-                        "pick, answered with the episode's own action) and train on their set d-inbc-retry.")
+                        "pick, answered with the episode's own action) and train on their set d-inbc-retry "
+                        "(the default; --no-retry-samples trains on D-inBC alone).")
     p.add_argument("--preset", default=DEFAULTS["preset"], help="make-model preset (tiny, small, base, large).")
     p.add_argument("--tokenizer", default=DEFAULTS["tokenizer"], choices=TOKENIZER_STYLES,
                    help="make-model's tokenizer style (words: one token per word wherever it stands).")
@@ -205,7 +206,8 @@ def main(argv: list[str] | None = None) -> None:
                  f"(got {args.sets})")
     mixed = args.mix and bool(aux or args.grounding_weight)  # aux-b --mix then holds the D-inBC samples
     if mixed and args.retry_samples:  # refused before anything is run
-        sys.exit("learn: --retry-samples and --mix do not go together (the mix's D-inBC samples have no retries)")
+        sys.exit("learn: retry samples (on by default) and --mix do not go together: the mix's D-inBC samples have "
+                 "no retries; add --no-retry-samples to train on the mix")
 
     work = args.work.resolve()
     work.mkdir(parents=True, exist_ok=True)

@@ -60,6 +60,30 @@ def test_bowl_asset_sits_where_vimas_off_centre_bowl_does(world):
     assert abs(cols.mean() - 128) <= 3
 
 
+def test_lone_object_renders_do_not_depend_on_the_renders_before(world, monkeypatch):
+    """The studio client keeps its textures and takes the last object out instead of resetting: a lone object
+    must draw the same as in a studio never used, also across the periodic reset."""
+    from vimagen.sim import world as world_module
+    from vimagen.sim.world import World
+
+    monkeypatch.setattr(world_module, "STUDIO_RESET_EVERY", 3)
+    world.reset()
+    infos = [world.add_object(shape, texture, (0.5, y)) for shape, texture, y in (
+        ("letter A", "red", -0.3), ("bowl", "blue", -0.1), ("heart", "red", 0.1), ("star", "green", 0.3))]
+    scales = [(1.0 + 0.05 * k,) * 3 for k in range(6)]  # a new size each time: no render comes from the cache
+    used = [world.render_object_asset(info, scale=scale) for info, scale in zip(infos + infos[:2], scales)]
+    for info, scale, got in zip(infos + infos[:2], scales, used):
+        fresh = World()
+        try:
+            fresh.reset()
+            same = fresh.add_object(info.shape, info.texture, (0.5, 0.0))
+            want = fresh.render_object_asset(same, scale=scale)
+        finally:
+            fresh.close()
+        assert np.array_equal(got.rgb_front, want.rgb_front) and np.array_equal(got.rgb_top, want.rgb_top)
+        assert np.array_equal(got.segm_front == info.obj_id, want.segm_front == same.obj_id)
+
+
 # VIMA's median top-view pixel count of each shape in its scenes (vimabench-measured.json, "shapes")
 VIMA_SCENE_TOP_PX = {
     "L-shaped block": 297, "block": 310, "bowl": 1984, "container": 1653, "cross": 435, "diamond": 364,

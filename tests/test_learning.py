@@ -224,7 +224,7 @@ def test_learn_benchmark_mix_trains_on_llara_s_one_to_one_mix(tmp_path):
     cmd = [sys.executable, str(ROOT / "benchmarks" / "learn.py"), "--work", str(work), "--tasks", "rotate",
            "--episodes-per-task", "2", "--preset", "tiny", "--max-steps", "2", "--batch", "2", "--eval-every", "2",
            "--eval-episodes", "1", "--loop-episodes", "1", "--workers", "1", "--sets", "d-inbc,obj_loc", "--mix",
-           "--group-by-length"]
+           "--group-by-length", "--no-retry-samples"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     assert not (work / "d-inbc").exists()
@@ -249,6 +249,15 @@ def test_learn_benchmark_retry_samples_train_on_their_set(tmp_path):
     assert f"--data {work / 'd-inbc-retry'} --data {work / 'aux-b'}" in train
     assert "--sets d-inbc d-inbc-retry --freeze_vision" in train
     assert "retry samples" in (work / "report.md").read_text()
+
+
+def test_learn_benchmark_refuses_the_mix_with_retry_samples_before_running_anything(tmp_path):
+    """Retry samples are on by default and the 1:1 mix has none: --mix alone is refused in one line naming the fix."""
+    work = tmp_path / "work"
+    done = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "learn.py"), "--work", str(work), "--mix"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0 and "add --no-retry-samples" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and not work.exists()
 
 
 def test_wilson_interval():

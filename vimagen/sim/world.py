@@ -40,6 +40,7 @@ ASSET_YAW = math.pi / 2  # object prompt assets show the object turned this far 
 ASSET_OFFSET = {"bowl": (-0.044, -0.044)}
 
 _TABLE_RGBA = (0.2, 0.2, 0.2, 1.0)
+STUDIO_RESET_EVERY = 256  # lone-object renders between two resets of the studio client (see World._clear_studio)
 # VIMA's plane has only a collision box, which TinyRenderer draws in its default white: the floor beyond the table
 # shows light grey (239 under the default light, every pixel alike: it is flat and evenly lit) with segmentation id
 # 0. Rasterizing a floor that covers a third of the front image costs about half a frame more, so ours is invisible
@@ -62,6 +63,9 @@ class World:
     def __init__(self, asset_cache_size: int = 4096):
         self.bc = _connect()
         self._studio: BulletClient | None = None  # second client for lone-object renders
+        self._studio_body: int | None = None  # the lone object it shows now
+        self._studio_textures: dict[str, int] = {}
+        self._studio_shapes = 0  # visual shapes made since its last reset
         self._asset_cache: OrderedDict = OrderedDict()
         self._asset_cache_size = asset_cache_size
         self.bodies: dict[int, _Body] = {}
@@ -275,19 +279,36 @@ class World:
         return Observation(rgb_f, rgb_t, segm_f, segm_t)
 
     def _render_lone(self, shape: str, texture: str, scale3: tuple[float, float, float], views: list[str]):
-        if self._studio is None:
-            self._studio = _connect()
-        st = self._studio
-        st.resetSimulation()
+        st = self._clear_studio()
         asset, mesh_scale = shapes.sized_asset(shape, scale3)
         vis = st.createVisualShape(p.GEOM_MESH, fileName=str(asset.visual_path), meshScale=mesh_scale)
         z = asset.spec.size[2] * mesh_scale[2] / 2 if asset.spec.category == "dragged" else 0.0
         dx, dy = ASSET_OFFSET.get(shape, (0.0, 0.0))
         body = st.createMultiBody(0, -1, vis, (WORKSPACE_CENTRE[0] + dx, WORKSPACE_CENTRE[1] + dy, z),
                                   yaw_quaternion(ASSET_YAW))
-        st.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1),
-                             textureUniqueId=st.loadTexture(str(textures.texture_path(texture))))
+        if texture not in self._studio_textures:
+            self._studio_textures[texture] = st.loadTexture(str(textures.texture_path(texture)))
+        st.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1), textureUniqueId=self._studio_textures[texture])
+        self._studio_body = body
         return [_LoneView.crop(*_render(st, CAMERAS[view]), body) for view in views]
+
+    def _clear_studio(self) -> BulletClient:
+        """The studio with nothing in it. It only renders (no physics), and one lone object draws the same whatever
+        was drawn before, so the last object is taken out and the decoded textures kept: resetting it and decoding
+        the texture again cost about as much as the render. Every STUDIO_RESET_EVERY objects it is reset after all,
+        as PyBullet keeps every visual shape made until then."""
+        if self._studio is None:
+            self._studio = _connect()
+        st = self._studio
+        if self._studio_shapes >= STUDIO_RESET_EVERY:
+            st.resetSimulation()
+            self._studio_textures.clear()
+            self._studio_body, self._studio_shapes = None, 0
+        if self._studio_body is not None:
+            st.removeBody(self._studio_body)
+            self._studio_body = None
+        self._studio_shapes += 1
+        return st
 
     def close(self) -> None:
         for client in (self.bc, self._studio):
