@@ -119,7 +119,10 @@ def test_png_written_atomically_and_decodes(tmp_path, monkeypatch):
         path = tx.texture_path(name)
         assert path.parent == tx.cache_dir() and path.suffix == ".png" and " " not in path.name
         decoded = cv2.cvtColor(cv2.imread(str(path), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-        assert (decoded == tx.texture_image(name)).all()
+        if name == "blue":  # one colour: stored as a small tile of it (TinyRenderer samples the same colour)
+            assert decoded.shape == (tx.UNIFORM_TILE, tx.UNIFORM_TILE, 3) and (decoded == tx.texture_image(name)[0, 0]).all()
+        else:
+            assert (decoded == tx.texture_image(name)).all()
         mtime = path.stat().st_mtime_ns
         assert tx.texture_path(name) == path and path.stat().st_mtime_ns == mtime  # not rewritten
     assert sorted(p.name for p in tx.cache_dir().iterdir()) == [

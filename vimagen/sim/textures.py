@@ -34,8 +34,9 @@ import numpy as np
 
 from vimagen.cache import asset_dir
 
-TEXTURE_VERSION = 3
+TEXTURE_VERSION = 4  # 4: one-colour textures are stored as a small tile (see texture_path)
 SIZE = 256  # texels per side of a tile
+UNIFORM_TILE = 4  # texels per side of the stored file of a one-colour texture
 DARK_PREFIX = "dark "
 DARK_VALUE_DROP = 0.3  # HSV value lowered by this much (V in [0, 1]), as VIMA's convert_to_darker_color
 
@@ -539,9 +540,13 @@ def texture_path(name: str) -> Path:
     if path.exists():
         return path
     img = texture_image(name)
+    if (img == img[0, 0]).all():
+        # One colour (the plain colours and their dark variants): TinyRenderer samples that colour from a tile of
+        # any size, so the frames are the same bytes, and PyBullet, which decodes every texture again after each
+        # resetSimulation, loads a 4-texel tile for nothing against ~0.6 ms for a 256-texel one.
+        img = np.ascontiguousarray(img[:UNIFORM_TILE, :UNIFORM_TILE])
     path.parent.mkdir(parents=True, exist_ok=True)
-    # Uncompressed: PyBullet decodes every texture again after each resetSimulation, and a stored PNG decodes
-    # about twice as fast as a compressed one (~2 ms for a 256-texel tile).
+    # Uncompressed: a stored PNG decodes about twice as fast as a compressed one.
     ok, png = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 0])
     if not ok:
         raise RuntimeError(f"could not encode texture {name!r} as PNG")
