@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+from functools import lru_cache
 from pathlib import Path
 
 
@@ -14,5 +15,11 @@ def cache_root() -> Path:
 def asset_dir(kind: str, version: int, source: str) -> Path:
     """``cache_root()`` + ``/assets/v<version>-<hash>/<kind>``, where the hash is of the generating module's source
     file, so a changed drawing never meets files older code left behind."""
-    digest = hashlib.sha256(Path(source).read_bytes()).hexdigest()[:12]
-    return cache_root() / "assets" / f"v{version}-{digest}" / kind
+    return cache_root() / "assets" / f"v{version}-{_digest(source)}" / kind
+
+
+@lru_cache(maxsize=None)
+def _digest(source: str) -> str:
+    """The source file's hash, read once per process: the module that asks has been loaded from it already (every
+    texture and shape lookup asks, and reading and hashing the file each time was a few percent of an episode)."""
+    return hashlib.sha256(Path(source).read_bytes()).hexdigest()[:12]

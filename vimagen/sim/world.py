@@ -7,6 +7,7 @@ objects for "object" prompt assets are cached in memory, since the same object l
 """
 from __future__ import annotations
 
+import functools
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -319,7 +320,16 @@ class World:
 class _Client(BulletClient):
     """A BulletClient whose finaliser tolerates a construction cut short: a SIGTERM during `connect` leaves it
     without `_client`, and the library's own __del__ then prints "Exception ignored in BulletClient.__del__" and a
-    traceback on stderr as the process exits (a stopped run must say one line)."""
+    traceback on stderr as the process exits (a stopped run must say one line).
+
+    It also keeps each PyBullet function it hands out, bound to its client: the library's __getattr__ builds a new
+    partial (after an `inspect` check) on every call, about 20000 times an evaluation benchmark."""
+
+    def __getattr__(self, name: str):
+        attribute = super().__getattr__(name)
+        if name != "disconnect" and isinstance(attribute, functools.partial):  # disconnect also marks it closed
+            self.__dict__[name] = attribute
+        return attribute
 
     def __del__(self):
         if "_client" in self.__dict__:
