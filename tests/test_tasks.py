@@ -119,3 +119,19 @@ def test_sweep_past_the_line_fails(world):
     action = Action(tuple(start), ((lx0 + lx1) / 2, float(np.clip(start[1], -0.1, 0.1))), obj_id=block)
     status = _act(world, t, action)
     assert status.failure and "line" in status.failure
+
+
+def test_client_keeps_its_bound_functions_and_still_closes():
+    """World's PyBullet client binds each function once (the library builds a partial on every call); disconnect
+    is not kept, since looking it up is what marks the client closed."""
+    import pybullet as p
+
+    from vimagen.sim.world import World
+
+    w = World()
+    bc = w.bc
+    assert bc.getNumBodies is bc.getNumBodies and bc.getNumBodies() >= 2
+    client = bc._client
+    w.close()
+    assert bc._client == -1 and "disconnect" not in bc.__dict__
+    assert not p.isConnected(physicsClientId=client)
