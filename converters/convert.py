@@ -35,7 +35,7 @@ from .auxiliary import AUX_SETS, aux_samples
 from .episodes import ConvertError, DatasetError, check_actions, open_shard, read_episodes, shard_paths
 from .perception import Perception
 from .retries import RETRY_FORMATS, retry_samples
-from .samples import ANSWER_MODES, IMAGE_ORDERS, MAIN_FORMATS, main_samples
+from .samples import ANSWER_MODES, IMAGE_ORDERS, MAIN_FORMATS, Describer, main_samples
 from .writer import SampleShardWriter
 
 FORMATS = MAIN_FORMATS + tuple(AUX_SETS)
@@ -142,19 +142,22 @@ def convert_shard(shard: Path, out: Path, options: ConvertOptions) -> dict[str, 
                 counts[s.set] += 1
 
         if options.format in MAIN_FORMATS:
+            perception = options.perception()
             for ep in episodes:
+                describer = Describer(ep, perception)  # the episode's detections, located once for both sets
                 write(
                     main_samples(
                         ep,
                         options.format,
-                        options.perception(),
+                        perception,
                         options.answer,
                         options.image_order or "collection",
                         options.max_history or 0,
+                        describer=describer,
                     )
                 )
                 if options.retries:
-                    write(retry_samples(ep, options.format, options.perception(), options.answer))
+                    write(retry_samples(ep, options.format, describer, options.answer))
         elif not options.mix:
             for ep in episodes:
                 for samples in aux_samples(ep, AUX_SETS[options.format], detector, options.seed).values():

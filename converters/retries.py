@@ -30,7 +30,6 @@ from vimagen.sim.world import TABLE_ID  # also the table's segmentation value
 from .actions import episode_action_texts, written_action_text
 from .episodes import ConvertError, EpisodeRecord
 from .geometry import X_BOUNDS, Y_BOUNDS, position_to_image, position_to_pixel
-from .perception import Perception
 from .samples import Describer, Sample, answer_text, step_request
 
 RETRY_SUFFIX = "-retry"  # a retry sample's set: its format's name and this
@@ -55,15 +54,15 @@ def missed_pick(ep: EpisodeRecord, step: int) -> tuple[tuple[float, float], tupl
                        f"{TRIES} tries")
 
 
-def retry_samples(ep: EpisodeRecord, fmt: str, perception: Perception, answer: str = "multi") -> Iterator[Sample]:
+def retry_samples(ep: EpisodeRecord, fmt: str, describer: Describer, answer: str = "multi") -> Iterator[Sample]:
     """One retry sample per action of a suction episode (none for the spatula's), in format `fmt` (one of
-    RETRY_FORMATS), set `fmt` + RETRY_SUFFIX."""
+    RETRY_FORMATS), set `fmt` + RETRY_SUFFIX. `describer` is the episode's, shared with its main samples: the miss
+    leaves every observation as it was, so their detections are the same."""
     if fmt not in RETRY_FORMATS:
         raise ConvertError(f"retry samples apply to {', '.join(RETRY_FORMATS)} (one image a request), not {fmt}")
     if ep.end_effector != "suction":
         return
     acts = episode_action_texts(ep)
-    describer = Describer(ep, perception)
     for i in range(len(acts)):
         pick, place, turn = missed_pick(ep, i)
         tried = [*acts[:i], written_action_text(pick, place, turn, ep.end_effector), *acts[i:]]

@@ -200,12 +200,15 @@ def main_samples(
     answer: str = "multi",
     image_order: str = "collection",
     max_history: int = 4,
+    describer: Describer | None = None,
 ) -> Iterator[Sample]:
     """One sample per action of the episode, in the format `fmt` (one of MAIN_FORMATS); `detector` may be a
-    Perception (a detector with noise on chosen descriptions)."""
+    Perception (a detector with noise on chosen descriptions). `describer`, when given, is the episode's Describer
+    (built with that perception) to locate the objects with, so that other samples of the episode reuse its
+    detections (converters.retries)."""
     acts = episode_action_texts(ep)
-    perception = detector if isinstance(detector, Perception) else Perception(detector)
-    describer = Describer(ep, perception)
+    if describer is None:
+        describer = Describer(ep, detector if isinstance(detector, Perception) else Perception(detector))
     for i in range(len(acts)):
         req = step_request(ep, fmt, i, acts, describer, image_order, max_history)
         yield Sample(f"{ep.key}_{i}", fmt, ep.task, ep.partition, ep.key, i, req.images, req.human,

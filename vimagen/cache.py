@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import hashlib
 import os
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 
@@ -18,7 +18,7 @@ def asset_dir(kind: str, version: int, source: str) -> Path:
     return cache_root() / "assets" / f"v{version}-{_digest(source)}" / kind
 
 
-@lru_cache(maxsize=None)
+@cache
 def _digest(source: str) -> str:
     """The source file's hash, read once per process: the module that asks has been loaded from it already (every
     texture and shape lookup asks, and reading and hashing the file each time was a few percent of an episode)."""

@@ -103,9 +103,7 @@ class World:
         self.end_effector = end_effector
 
     def _texture(self, name: str) -> int:
-        if name not in self._textures:
-            self._textures[name] = self.bc.loadTexture(str(textures.texture_path(name)))
-        return self._textures[name]
+        return _texture_id(self.bc, self._textures, name)
 
     def add_object(self, shape: str, texture: str, position: tuple[float, float] | tuple[float, float, float],
                    yaw: float = 0.0, scale: float | tuple[float, float, float] = 1.0, role: str = "dragged",
@@ -287,9 +285,8 @@ class World:
         dx, dy = ASSET_OFFSET.get(shape, (0.0, 0.0))
         body = st.createMultiBody(0, -1, vis, (WORKSPACE_CENTRE[0] + dx, WORKSPACE_CENTRE[1] + dy, z),
                                   yaw_quaternion(ASSET_YAW))
-        if texture not in self._studio_textures:
-            self._studio_textures[texture] = st.loadTexture(str(textures.texture_path(texture)))
-        st.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1), textureUniqueId=self._studio_textures[texture])
+        st.changeVisualShape(body, -1, rgbaColor=(1, 1, 1, 1),
+                             textureUniqueId=_texture_id(st, self._studio_textures, texture))
         self._studio_body = body
         return [_LoneView.crop(*_render(st, CAMERAS[view]), body) for view in views]
 
@@ -334,6 +331,14 @@ class _Client(BulletClient):
     def __del__(self):
         if "_client" in self.__dict__:
             super().__del__()
+
+
+def _texture_id(bc: BulletClient, loaded: dict[str, int], name: str) -> int:
+    """The id of texture `name` in client `bc`, loaded on first use; `loaded` holds the client's ids until its
+    next resetSimulation, which frees them."""
+    if name not in loaded:
+        loaded[name] = bc.loadTexture(str(textures.texture_path(name)))
+    return loaded[name]
 
 
 def _connect() -> BulletClient:
