@@ -41,12 +41,24 @@ ASSET_YAW = math.pi / 2  # object prompt assets show the object turned this far 
 ASSET_OFFSET = {"bowl": (-0.044, -0.044)}
 
 _TABLE_RGBA = (0.2, 0.2, 0.2, 1.0)
+_HIDDEN_TABLE_RGBA = _TABLE_RGBA[:3] + (0.0,)  # TinyRenderer skips a shape whose alpha is 0
 STUDIO_RESET_EVERY = 256  # lone-object renders between two resets of the studio client (see World._clear_studio)
 # VIMA's plane has only a collision box, which TinyRenderer draws in its default white: the floor beyond the table
 # shows light grey (239 under the default light, every pixel alike: it is flat and evenly lit) with segmentation id
 # 0. Rasterizing a floor that covers a third of the front image costs about half a frame more, so ours is invisible
 # and the pixels that show nothing are painted as VIMA's floor looks (byte for byte the same image).
 FLOOR_RGB = (239, 239, 239)
+_FLOOR_RGBA = np.array([FLOOR_RGB + (255,)], np.uint8).view(np.uint32)[0]  # one packed pixel (see _camera_image)
+# The table is drawn the same way: rasterizing it is four fifths of a frame's cost (it covers the top image and
+# half the front one, and TinyRenderer fills its hidden bottom face too), yet it never moves and no shadows fall
+# on it. So it is rendered once per camera (the backdrop, with its depth) and the scene without it: an object's
+# pixel stands where the object is nearer than the table, the backdrop everywhere else. The z-buffer decides on
+# raw depths that the returned depth buffer rounds, and that conversion is not monotonic: over every float depth
+# of the table's pixels in either camera (enumerated with its float arithmetic) a nearer fragment can come back
+# at most 1 float step farther, and equal values hide either order. So where an object's depth comes within
+# TABLE_TIE_ULPS steps of the table's (the foot of an object on the table) the frame is rendered again with the
+# table shown, and every frame is byte for byte the frame with the table rasterized (tests/test_backdrop.py).
+TABLE_TIE_ULPS = 2
 # Lighting: VIMA passes no light arguments, so TinyRenderer's defaults light its images. We pass none either, and
 # never may: a client keeps the last light arguments any call gave it.
 
@@ -87,17 +99,7 @@ class World:
         bc.setPhysicsEngineParameter(numSolverIterations=20, deterministicOverlappingPairs=1)
         self.bodies.clear()
         self._textures.clear()
-        plane = bc.createMultiBody(
-            0, bc.createCollisionShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01)),
-            bc.createVisualShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01), rgbaColor=(1, 1, 1, 0)), (0, 0, -0.0115))
-        half = ((X_BOUNDS[1] - X_BOUNDS[0]) / 2, (Y_BOUNDS[1] - Y_BOUNDS[0]) / 2, 0.0005)
-        table = bc.createMultiBody(
-            0, bc.createCollisionShape(p.GEOM_BOX, halfExtents=half),
-            bc.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=_TABLE_RGBA),
-            (WORKSPACE_CENTRE[0], WORKSPACE_CENTRE[1], -0.0005))
-        assert (plane, table) == (PLANE_ID, TABLE_ID)
-        for body in (plane, table):
-            bc.changeDynamics(body, -1, lateralFriction=0.6, restitution=0.0)
+        _add_floor_and_table(bc, table_shown=False)  # the table is drawn from its backdrop (see TABLE_TIE_ULPS)
         for _ in range(ROBOT_BODIES[end_effector]):
             bc.createMultiBody(0, -1, -1, (0, 0, 0))
         self.end_effector = end_effector
@@ -243,7 +245,22 @@ class World:
 
     # ------------------------------------------------------------ rendering
     def render(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-        return _render(self.bc, camera, floor=True)
+        """RGB and segmentation of the scene: the objects rendered without the table, over the table's backdrop
+        (see TABLE_TIE_ULPS); where the two come too close to tell, the frame rendered with the table shown."""
+        rgba, depth, seg = _camera_image(self.bc, camera)
+        back = _backdrop(camera)
+        shown = seg >= 0
+        over = shown & back.table
+        gap = np.abs(depth[over] - back.depth[over])
+        if gap.size and (gap <= TABLE_TIE_ULPS * back.spacing[over]).any():
+            self.bc.changeVisualShape(TABLE_ID, -1, rgbaColor=_TABLE_RGBA)
+            try:
+                rgba, _, seg = _camera_image(self.bc, camera)
+            finally:
+                self.bc.changeVisualShape(TABLE_ID, -1, rgbaColor=_HIDDEN_TABLE_RGBA)
+            return _floor_frame(rgba, seg)
+        shown[over] = depth[over] < back.depth[over]
+        return _rgb(np.where(shown, rgba, back.rgba)), np.where(shown, seg & ((1 << 24) - 1), back.segm).astype(np.uint8)
 
     def observe(self) -> Observation:
         """The table seen by the cameras in `views`; a view left out is None in the observation."""
@@ -347,17 +364,74 @@ def _connect() -> BulletClient:
         return _Client(connection_mode=p.DIRECT)
 
 
-def _render(bc: BulletClient, camera: Camera, floor: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """RGB and uint8 segmentation; with `floor`, pixels that show nothing show VIMA's floor (grey, id 0)."""
-    _, _, rgba, _, seg = bc.getCameraImage(WIDTH, HEIGHT, camera.view_matrix, camera.projection_matrix,
-                                           renderer=p.ER_TINY_RENDERER)
-    rgb = np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(HEIGHT, WIDTH, 4)[:, :, :3])
-    seg = np.asarray(seg, dtype=np.int32).reshape(HEIGHT, WIDTH)
+def _add_floor_and_table(bc: BulletClient, table_shown: bool) -> None:
+    """VIMA's plane (a collision box, never drawn: see FLOOR_RGB) and table, as bodies PLANE_ID and TABLE_ID."""
+    plane = bc.createMultiBody(
+        0, bc.createCollisionShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01)),
+        bc.createVisualShape(p.GEOM_BOX, halfExtents=(3, 3, 0.01), rgbaColor=(1, 1, 1, 0)), (0, 0, -0.0115))
+    half = ((X_BOUNDS[1] - X_BOUNDS[0]) / 2, (Y_BOUNDS[1] - Y_BOUNDS[0]) / 2, 0.0005)
+    table = bc.createMultiBody(
+        0, bc.createCollisionShape(p.GEOM_BOX, halfExtents=half),
+        bc.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=_TABLE_RGBA if table_shown else
+                             _HIDDEN_TABLE_RGBA),
+        (WORKSPACE_CENTRE[0], WORKSPACE_CENTRE[1], -0.0005))
+    assert (plane, table) == (PLANE_ID, TABLE_ID)
+    for body in (plane, table):
+        bc.changeDynamics(body, -1, lateralFriction=0.6, restitution=0.0)
+
+
+@dataclass(frozen=True)
+class _Backdrop:
+    """What one camera sees of the empty world: the frame (RGBA packed in uint32, floor painted), its segmentation,
+    the depth, where the table shows, and the float step of each pixel's depth (for the tie test of World.render)."""
+
+    rgba: np.ndarray
+    segm: np.ndarray
+    depth: np.ndarray
+    table: np.ndarray
+    spacing: np.ndarray
+
+
+@functools.cache
+def _backdrop(camera: Camera) -> _Backdrop:
+    bc = _connect()
+    try:
+        _add_floor_and_table(bc, table_shown=True)
+        rgba, depth, seg = _camera_image(bc, camera)
+    finally:
+        bc.disconnect()
     empty = seg < 0
-    if floor:
-        rgb[empty] = FLOOR_RGB
-    segm = np.where(empty, PLANE_ID if floor else NO_OBJECT, seg & ((1 << 24) - 1)).astype(np.uint8)
-    return rgb, segm
+    rgba = np.where(empty, _FLOOR_RGBA, rgba)
+    segm = np.where(empty, PLANE_ID, seg & ((1 << 24) - 1)).astype(np.uint8)
+    for array in (rgba, segm, depth):
+        array.flags.writeable = False
+    return _Backdrop(rgba, segm, depth, segm == TABLE_ID, np.spacing(depth))
+
+
+def _camera_image(bc: BulletClient, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One TinyRenderer frame: RGBA packed in uint32 (one value per pixel, so that masks select whole pixels at
+    numpy's speed), depth buffer and raw segmentation (-1 where nothing shows)."""
+    _, _, rgba, depth, seg = bc.getCameraImage(WIDTH, HEIGHT, camera.view_matrix, camera.projection_matrix,
+                                               renderer=p.ER_TINY_RENDERER)
+    rgba = np.ascontiguousarray(rgba, dtype=np.uint8).reshape(HEIGHT, WIDTH, 4).view(np.uint32)[:, :, 0]
+    return rgba, np.asarray(depth, np.float32).reshape(HEIGHT, WIDTH), np.asarray(seg, np.int32).reshape(HEIGHT, WIDTH)
+
+
+def _rgb(rgba: np.ndarray) -> np.ndarray:
+    """The (H, W, 3) uint8 RGB frame of packed RGBA pixels."""
+    return np.ascontiguousarray(rgba[:, :, None].view(np.uint8)[:, :, :3])
+
+
+def _floor_frame(rgba: np.ndarray, seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """RGB and uint8 segmentation where pixels that show nothing show VIMA's floor (grey, id 0)."""
+    empty = seg < 0
+    return _rgb(np.where(empty, _FLOOR_RGBA, rgba)), np.where(empty, PLANE_ID, seg & ((1 << 24) - 1)).astype(np.uint8)
+
+
+def _render(bc: BulletClient, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """RGB and uint8 segmentation of a lone-object render: pixels that show nothing are white, id NO_OBJECT."""
+    rgba, _, seg = _camera_image(bc, camera)
+    return _rgb(rgba), np.where(seg < 0, NO_OBJECT, seg & ((1 << 24) - 1)).astype(np.uint8)
 
 
 @dataclass(frozen=True)
@@ -370,7 +444,7 @@ class _LoneView:
     mask: np.ndarray
 
     @classmethod
-    def crop(cls, rgb: np.ndarray, segm: np.ndarray, body: int) -> "_LoneView":
+    def crop(cls, rgb: np.ndarray, segm: np.ndarray, body: int) -> _LoneView:
         mask = segm == body
         rows, cols = np.nonzero(mask)
         if len(rows) == 0:

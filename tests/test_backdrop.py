@@ -1,0 +1,85 @@
+"""The world draws the table from a backdrop rendered once per camera (world.TABLE_TIE_ULPS): every frame must be
+byte for byte the frame TinyRenderer gives with the table rasterized, also for objects sunk into the table, lying
+on the floor beside it and cut by its edge, and whether the frame was composited or rendered again for a tie."""
+import numpy as np
+import pytest
+
+from vimagen.sim import effectors
+from vimagen.sim import world as world_module
+from vimagen.sim.cameras import CAMERAS
+from vimagen.sim.episode import make_task
+from vimagen.sim.world import TABLE_ID, World
+
+
+def rasterized(world: World, camera):
+    """The frame with the table shown, as the world rendered it before the backdrop."""
+    world.bc.changeVisualShape(TABLE_ID, -1, rgbaColor=world_module._TABLE_RGBA)
+    try:
+        rgba, _, seg = world_module._camera_image(world.bc, camera)
+    finally:
+        world.bc.changeVisualShape(TABLE_ID, -1, rgbaColor=world_module._HIDDEN_TABLE_RGBA)
+    return world_module._floor_frame(rgba, seg)
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = World()
+    yield w
+    w.close()
+
+
+def check_views(world, counts):
+    for camera in CAMERAS.values():
+        rgb, segm = world.render(camera)
+        want_rgb, want_segm = rasterized(world, camera)
+        np.testing.assert_array_equal(segm, want_segm)
+        np.testing.assert_array_equal(rgb, want_rgb)
+        counts[camera.name] += 1
+
+
+@pytest.mark.parametrize("task", ["visual_manipulation", "rearrange", "sweep_without_exceeding", "twist"])
+def test_frames_equal_the_rasterized_table(world, task):
+    partition = "L4" if task == "twist" else "train"
+    counts = {"front": 0, "top": 0}
+    for seed in range(3):
+        t = make_task(world, task, partition, seed)
+        t.reset()
+        world.settle()
+        check_views(world, counts)
+        for _ in range(2):
+            effectors.execute(world, t.oracle(), t.end_effector)
+            check_views(world, counts)
+            if t.evaluate().done:
+                break
+    assert counts["front"] >= 6
+
+
+def test_objects_below_beside_and_across_the_table(world):
+    world.reset()
+    placed = [("block", (0.5, 0.0, 0.004)),  # sunk 6 mm into the table: its foot hidden by the table top
+              ("block", (0.8, 0.2, -0.0015)),  # on the floor, beyond the table's near edge
+              ("block", (0.75, -0.2, 0.01)),  # across the near edge
+              ("block", (0.5, 0.55, -0.0015)),  # on the floor beside it
+              ("bowl", (0.3, -0.3))]
+    counts = {"front": 0, "top": 0}
+    for shape, position in placed:
+        world.add_object(shape, "red", position, yaw=0.3, fixed=True)
+        check_views(world, counts)
+
+
+def test_ties_are_rendered_again(world, monkeypatch):
+    """Objects resting on the table put some pixels of their foot within the tie band: those frames come from a
+    second render with the table shown, the others from the backdrop (both paths are taken, both exact)."""
+    calls = []
+    real = world_module._camera_image
+    monkeypatch.setattr(world_module, "_camera_image", lambda bc, camera: calls.append(camera.name) or real(bc, camera))
+    renders = again = 0
+    for seed in range(6):
+        t = make_task(world, "visual_manipulation", "train", seed)
+        t.reset()
+        world.settle()
+        calls.clear()
+        world.render(CAMERAS["front"])
+        renders += 1
+        again += len(calls) - 1
+    assert 0 < again < renders
