@@ -3,8 +3,8 @@ each function's own time put in one bucket, in render units (RU) per episode.
 
     python benchmarks/profile_generate.py [--tasks all] [--episodes 3] [--render-unit ../shared/bench/render_unit.py]
 
-Buckets (a function's own time, children excluded): render (getCameraImage and the frame's conversion in
-world._render), physics (stepSimulation), queries (ray tests, poses, velocities, AABBs), textures (loadTexture),
+Buckets (a function's own time, children excluded): render (getCameraImage, the frame's conversion and the
+table backdrop's composite in world.py), physics (stepSimulation), queries (ray tests, poses, velocities, AABBs), textures (loadTexture),
 meshes (collision/visual shape and body creation, resets), png (PNG encoding of the frames), pick (the pick-point
 search's own Python), python (everything else: tasks, oracle, sampling, row building). The render unit is measured
 in this same run before and after (its median). Profiling slows Python more than C, so the shares of python are
@@ -33,12 +33,14 @@ BUCKETS = ("render", "physics", "queries", "textures", "meshes", "png", "pick", 
 # PyBullet is called through BulletClient's functools.partial, which cProfile does not see: a call's time is the
 # own time of the Python function making it. These functions do little besides those calls.
 _OWN = {
-    ("world.py", "_render"): "render",  # getCameraImage and the frame's conversion
+    ("world.py", "_camera_image"): "render",  # getCameraImage and the frame's conversion
+    ("world.py", "render"): "render", ("world.py", "_floor_frame"): "render", ("world.py", "_rgb"): "render",
+    ("world.py", "_render"): "render",  # the table's backdrop composite, the floor, a lone-object frame
     ("world.py", "step"): "physics", ("effectors.py", "push"): "physics",  # stepSimulation
     ("world.py", "settle"): "queries", ("world.py", "surface_height"): "queries",
     ("world.py", "top_body_at"): "queries", ("world.py", "pose"): "queries", ("world.py", "set_pose"): "queries",
     ("effectors.py", "pick_place"): "queries",
-    ("world.py", "_texture"): "textures",  # loadTexture: a PNG decoded into the client
+    ("world.py", "_texture_id"): "textures",  # loadTexture: a texture file decoded into the client
     ("world.py", "add_object"): "meshes", ("world.py", "reset"): "meshes",
     ("world.py", "_render_lone"): "meshes",  # a lone-object render's scene (and its loadTexture), on a cache miss
     ("world.py", "remove_object"): "meshes",

@@ -6,6 +6,7 @@ import sys
 
 import cv2
 import numpy as np
+import PIL.Image
 import pytest
 
 from vimagen.sim import textures as tx
@@ -112,13 +113,14 @@ def test_dark_red_matches_vima_formula():
     assert tx.mean_rgb("dark red") == expected
 
 
-def test_png_written_atomically_and_decodes(tmp_path, monkeypatch):
+def test_texture_file_written_atomically_and_decodes(tmp_path, monkeypatch):
     monkeypatch.setenv("VIMAGEN_CACHE", str(tmp_path))
     assert tx.cache_dir() == tmp_path / "assets" / tx.cache_dir().parent.name / "textures"
     for name in ("tiger", "dark green swirl", "blue"):
         path = tx.texture_path(name)
-        assert path.parent == tx.cache_dir() and path.suffix == ".png" and " " not in path.name
-        decoded = cv2.cvtColor(cv2.imread(str(path), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        assert path.parent == tx.cache_dir() and path.suffix == ".tga" and " " not in path.name
+        with PIL.Image.open(path) as image:
+            decoded = np.asarray(image.convert("RGB"))
         if name == "blue":  # one colour: stored as a small tile of it (TinyRenderer samples the same colour)
             assert decoded.shape == (tx.UNIFORM_TILE, tx.UNIFORM_TILE, 3) and (decoded == tx.texture_image(name)[0, 0]).all()
         else:
@@ -126,9 +128,9 @@ def test_png_written_atomically_and_decodes(tmp_path, monkeypatch):
         mtime = path.stat().st_mtime_ns
         assert tx.texture_path(name) == path and path.stat().st_mtime_ns == mtime  # not rewritten
     assert sorted(p.name for p in tx.cache_dir().iterdir()) == [
-        "blue.png",
-        "dark_green_swirl.png",
-        "tiger.png",
+        "blue.tga",
+        "dark_green_swirl.tga",
+        "tiger.tga",
     ]
 
 

@@ -23,6 +23,7 @@ keeps its white, as VIMA's dark swirl images do.
 from __future__ import annotations
 
 import os
+import struct
 import tempfile
 import zlib
 from functools import cache
@@ -34,7 +35,7 @@ import numpy as np
 
 from vimagen.cache import asset_dir
 
-TEXTURE_VERSION = 4  # 4: one-colour textures are stored as a small tile (see texture_path)
+TEXTURE_VERSION = 5  # 4: one-colour textures are stored as a small tile; 5: as TGA files (see texture_path)
 SIZE = 256  # texels per side of a tile
 UNIFORM_TILE = 4  # texels per side of the stored file of a one-colour texture
 DARK_PREFIX = "dark "
@@ -530,35 +531,40 @@ def cache_dir() -> Path:
 
 
 def texture_path(name: str) -> Path:
-    """Path of the PNG of ``name`` in ``cache_dir()``, written on first use (temporary file, then rename).
+    """Path of the texture file of ``name`` in ``cache_dir()``, written on first use (temporary file, then rename).
+
+    The file is an uncompressed TGA: PyBullet decodes every texture again after each resetSimulation, and its
+    decoder reads a TGA in about half the time of even a stored (uncompressed) PNG of the same texels.
 
     Raises:
         ValueError: ``name`` is not a known texture.
     """
     _check_known(name)
-    path = cache_dir() / (name.replace(" ", "_") + ".png")
+    path = cache_dir() / (name.replace(" ", "_") + ".tga")
     if path.exists():
         return path
     img = texture_image(name)
     if (img == img[0, 0]).all():
         # One colour (the plain colours and their dark variants): TinyRenderer samples that colour from a tile of
-        # any size, so the frames are the same bytes, and PyBullet, which decodes every texture again after each
-        # resetSimulation, loads a 4-texel tile for nothing against ~0.6 ms for a 256-texel one.
+        # any size, so the frames are the same bytes, and a 4-texel tile loads for nothing.
         img = np.ascontiguousarray(img[:UNIFORM_TILE, :UNIFORM_TILE])
     path.parent.mkdir(parents=True, exist_ok=True)
-    # Uncompressed: a stored PNG decodes about twice as fast as a compressed one.
-    ok, png = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 0])
-    if not ok:
-        raise RuntimeError(f"could not encode texture {name!r} as PNG")
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(png.tobytes())
+            f.write(tga_bytes(img))
         os.replace(tmp, path)  # atomic: readers see the complete file or none
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def tga_bytes(rgb: np.ndarray) -> bytes:
+    """An (H, W, 3) uint8 RGB image as an uncompressed 24-bit TGA, rows stored from the top (descriptor bit 5)."""
+    height, width = rgb.shape[:2]
+    header = struct.pack("<BBBHHBHHHHBB", 0, 0, 2, 0, 0, 0, 0, 0, width, height, 24, 0x20)
+    return header + np.ascontiguousarray(rgb[:, :, ::-1]).tobytes()  # TGA stores BGR
 
 
 def mean_rgb(name: str) -> tuple[int, int, int]:
