@@ -1,6 +1,7 @@
 import atexit
 import errno
 import os
+import secrets
 import shutil
 import tempfile
 
@@ -11,6 +12,13 @@ import pytest
 if "VIMAGEN_CACHE" not in os.environ:
     os.environ["VIMAGEN_CACHE"] = tempfile.mkdtemp(prefix="vimagen-cache-")
     atexit.register(shutil.rmtree, os.environ["VIMAGEN_CACHE"], ignore_errors=True)
+
+# Ray 2.61 requires token authentication on every cluster, and a process keeps the first token it reads: the local
+# Ray that `--backend ray` starts and the Ray head that tests/test_eval_ray.py starts must share one, so the whole
+# run has a token of its own, in the environment only (Ray before 2.52 ignores both variables).
+if not (os.environ.get("RAY_AUTH_TOKEN") or os.environ.get("RAY_AUTH_TOKEN_PATH")):
+    os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
+    os.environ.setdefault("RAY_AUTH_MODE", "token")
 
 
 @pytest.fixture

@@ -21,13 +21,6 @@ def rasterized(world: World, camera):
     return world_module._floor_frame(rgba, seg)
 
 
-@pytest.fixture(scope="module")
-def world():
-    w = World()
-    yield w
-    w.close()
-
-
 def check_views(world, counts):
     for camera in CAMERAS.values():
         rgb, segm = world.render(camera)
@@ -83,3 +76,45 @@ def test_ties_are_rendered_again(world, monkeypatch):
         renders += 1
         again += len(calls) - 1
     assert 0 < again < renders
+
+
+def _returned_depth(camera, zbuffer: np.ndarray) -> np.ndarray:
+    """The depth PyBullet's TinyRenderer returns for raw z-buffer values, with its float arithmetic: float32
+    products and sums, the denominator's constant term in double (its `2.` literal)."""
+    proj = np.float32(camera.projection_matrix)
+    near, far = proj[14] / (proj[10] - np.float32(1)), proj[14] / (proj[10] + np.float32(1))
+    z_c = -zbuffer
+    numerator = far * (near + z_c)
+    denominator = 2.0 * np.float64(far) * np.float64(near) + (far * z_c).astype(np.float64) - (near * z_c)
+    return (numerator.astype(np.float64) / denominator).astype(np.float32)
+
+
+@pytest.mark.parametrize("name", ["front", "top"])
+def test_the_tie_band_covers_the_depth_conversion(name):
+    """World.render orders an object and the table by their returned depths, which the z-buffer's raw values pass
+    through a rounding conversion. Enumerating every float z-buffer value around the table's: a nearer fragment
+    comes back at most one float step farther, so a gap of more than TABLE_TIE_ULPS steps decides the order. The
+    enumerated conversion is PyBullet's: every depth the table returns is one of its values."""
+    camera = CAMERAS[name]
+    back = world_module._backdrop(camera)
+    table_depths = back.depth[back.table]
+    assert table_depths.size > 10_000
+    z = np.float32(-1.0) if name == "top" else np.float32(1.0)  # the sign of the table's raw z in this camera
+    lo, hi = _raw_z_range(camera, table_depths)
+    bits = np.arange(np.float32(lo).view(np.int32), np.float32(hi).view(np.int32) + 1, dtype=np.int32)
+    raw = np.sort(bits.view(np.float32) * z)  # every float32 in the range, farthest first (the z-buffer keeps the max)
+    depth = _returned_depth(camera, raw)
+    assert np.isin(table_depths, depth).all()
+    farther_min = np.minimum.accumulate(depth)[:-1]  # the least depth returned for any farther raw value
+    worst = ((depth[1:] - farther_min) / np.spacing(depth[1:])).max()
+    assert worst <= world_module.TABLE_TIE_ULPS
+
+
+def _raw_z_range(camera, depths: np.ndarray) -> tuple[float, float]:
+    """Magnitudes of the raw z-buffer values that return the table's depths (the conversion inverted), padded."""
+    proj = camera.projection_matrix
+    near, far = proj[14] / (proj[10] - 1), proj[14] / (proj[10] + 1)
+    d = np.array([depths.min(), depths.max()], np.float64)
+    z_c = (far * near - 2 * d * far * near) / (d * (far - near) - far)
+    magnitudes = np.abs(z_c)
+    return float(magnitudes.min() * 0.999), float(magnitudes.max() * 1.001)

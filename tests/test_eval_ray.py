@@ -3,7 +3,6 @@ gives the sweep.csv of the local backend, resumes, and an address where no clust
 anything is written."""
 import csv
 import os
-import secrets
 import shutil
 import signal
 import socket
@@ -35,17 +34,13 @@ def head():
     """A Ray head of 2 CPUs on 127.0.0.1 in its own session (its processes are one group: stopped together, and no
     other Ray on this machine is touched); its workers import this checkout, as the test does.
 
-    Ray 2.61 requires token authentication on every cluster (2.52 to 2.60 offer it): the head and this process,
-    which joins it through `vimagen`, share a token made for the test, in the environment only (Ray before 2.52
-    ignores both variables)."""
+    It inherits the run's Ray token (tests/conftest.py): Ray 2.61 requires one on every cluster, and this process
+    joins the head through `vimagen` with the same."""
     ray_bin = Path(sys.executable).with_name("ray")
     if not ray_bin.exists():
         pytest.skip("the ray command is not installed beside this Python")
     temp = tempfile.mkdtemp(prefix="vgr")  # short: Ray's socket paths must fit in 107 characters
     port = _free_port()
-    auth = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)}
-    saved = {k: os.environ.get(k) for k in auth}
-    os.environ.update(auth)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path), "RAY_USAGE_STATS_ENABLED": "0"}
     args = [str(ray_bin), "start", "--head", "--block", "--node-ip-address=127.0.0.1", f"--port={port}",
             "--num-cpus=2", "--include-dashboard=false", f"--temp-dir={temp}", "--disable-usage-stats",
@@ -60,7 +55,6 @@ def head():
             break
         _stop_group(proc)
     else:
-        _restore(saved)
         logs = " | ".join(p.read_text(errors="replace").strip().splitlines()[-1] for p in sorted(Path(temp).glob(
             "head-*.log")) if p.read_text(errors="replace").strip())
         shutil.rmtree(temp, ignore_errors=True)
@@ -70,15 +64,6 @@ def head():
     finally:
         _stop_group(proc)
         shutil.rmtree(temp, ignore_errors=True)
-        _restore(saved)
-
-
-def _restore(saved: dict) -> None:
-    for key, value in saved.items():
-        if value is None:
-            os.environ.pop(key, None)
-        else:
-            os.environ[key] = value
 
 
 def _wait_until_started(proc, log: Path, timeout: float = 180) -> bool:
