@@ -58,7 +58,7 @@ _FLOOR_RGBA = np.array([FLOOR_RGB + (255,)], np.uint8).view(np.uint32)[0]  # one
 # at most 1 float step farther, and equal values hide either order. So where an object's depth comes within
 # TABLE_TIE_ULPS steps of the table's (the foot of an object on the table) the frame is rendered again with the
 # table shown, and every frame is byte for byte the frame with the table rasterized (tests/test_backdrop.py).
-TABLE_TIE_ULPS = 2
+TABLE_TIE_ULPS = 1
 # Lighting: VIMA passes no light arguments, so TinyRenderer's defaults light its images. We pass none either, and
 # never may: a client keeps the last light arguments any call gave it.
 
