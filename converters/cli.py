@@ -97,6 +97,10 @@ def convert(
     ),
 ) -> None:
     """Convert recorded episodes to a conversation dataset (Parquet shards with Features + meta.json)."""
+    if workers > 1:  # before the converters are imported here: the forkserver imports them meanwhile (pool.py)
+        from .pool import pool_context
+
+        pool_context(start=True)
     from vimagen.cliutil import UsageError, check_apart, check_out_path, check_seed, check_workers, console
 
     from .card import write_card

@@ -11,7 +11,6 @@ keeps only what is intact and current. The source must be a complete generation 
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 import shutil
 import time
@@ -34,6 +33,7 @@ from vimagen.recorder import file_sha256, write_json_atomic
 from .auxiliary import AUX_SETS, aux_samples
 from .episodes import ConvertError, DatasetError, check_actions, open_shard, read_episodes, shard_paths
 from .perception import Perception
+from .pool import pool_context, worker_init
 from .retries import RETRY_FORMATS, retry_samples
 from .samples import ANSWER_MODES, IMAGE_ORDERS, MAIN_FORMATS, Describer, main_samples
 from .writer import SampleShardWriter
@@ -189,47 +189,6 @@ def _convert_unit(args) -> tuple[str, dict[str, int]]:
     return shard.name, convert_shard(shard, out, options)
 
 
-# Pool workers are forked from a forkserver that imported the converters once (issue 17), so start-up does not
-# grow with the workers as it did when each spawned worker imported them itself; a plain fork of the caller would
-# copy its threads, locks and signal handlers. Without a forkserver (not POSIX) they are spawned.
-START_METHOD = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-PRELOAD = ["converters.forkserver", "converters.convert"]  # the first makes the forkserver die with its parent
-
-
-def _pool_context(start: bool = False):
-    """The pool's context; with `start`, its forkserver is started now, so that its imports overlap the caller's
-    checks of the source (the first worker is forked only once they are done)."""
-    context = multiprocessing.get_context(START_METHOD)
-    if START_METHOD == "forkserver":
-        from vimagen.generation.workers import FORKSERVER_PARENT
-
-        os.environ[FORKSERVER_PARENT] = str(os.getpid())  # whom the forkserver dies with (it may start now)
-        context.set_forkserver_preload(PRELOAD)
-        if start:
-            from multiprocessing import forkserver
-
-            forkserver.ensure_running()
-    return context
-
-
-def _worker_init(parent: int) -> None:
-    """Pool workers die with the parent, so a killed convert leaves no worker writing into its output; they leave
-    SIGINT to the parent (spawned, they take SIGTERM's default action: the pool terminates them so). A worker of
-    the forkserver dies with the forkserver, which leaves as soon as `parent` is gone (its pipe from the parent
-    closes); one started after `parent` died leaves at once."""
-    import signal
-
-    from vimagen.generation.workers import _die_with_parent
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent(os.getppid())  # the process that forked this one: `parent`, or the forkserver
-    if os.getppid() != parent:
-        try:
-            os.kill(parent, 0)
-        except ProcessLookupError:
-            os._exit(1)
-
-
 def read_meta(path: Path) -> dict | None:
     try:
         meta = json.loads(path.read_text())
@@ -371,7 +330,7 @@ def convert_dataset(
     if workers < 1:
         raise ConvertError(f"--workers must be at least 1 (got {workers})")
     if workers > 1:
-        _pool_context(start=True)
+        pool_context(start=True)
     try:
         source = open_source(dataset, allow_partial)
     except FileNotFoundError as err:
@@ -444,7 +403,7 @@ def _convert_into(out: Path, source: Source, options: ConvertOptions, meta: dict
     if workers <= 1 or len(todo) <= 1:
         done(map(_convert_unit, todo))
     else:
-        with _pool_context().Pool(min(workers, len(todo)), _worker_init, (os.getpid(),)) as pool:
+        with pool_context().Pool(min(workers, len(todo)), worker_init, (os.getpid(),)) as pool:
             done(pool.imap_unordered(_convert_unit, todo))
     meta.update(count_samples([out / n for n in names]))
     meta.update(

@@ -1,6 +1,8 @@
 import json
 import math
 import pickle
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -473,3 +475,12 @@ def test_validate_reports_a_broken_answer(converted, tmp_path):
     problems = validate_converted(broken)
     assert len(problems) == 1 and "no action in the answer" in problems[0]
     assert validate_converted(tmp_path) == [f"{tmp_path} has no meta.json with kind 'conversations'"]
+
+
+def test_the_pool_module_is_light_so_the_forkserver_starts_before_the_converters_import():
+    """`vimagen convert` starts its forkserver from converters.pool before importing the converters, so that
+    the forkserver's imports run beside the command's own: the module must not import them (or datasets)."""
+    code = ("import sys, converters.pool; heavy = [m for m in ('converters.convert', 'datasets', 'pyarrow', 'cv2') "
+            "if m in sys.modules]; print(heavy); sys.exit(bool(heavy))")
+    result = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
