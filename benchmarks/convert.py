@@ -76,7 +76,7 @@ def run_measured(cmd: list[str]) -> tuple[float, int]:
 def vimagen(*args: str, start_method: str | None = None) -> list[str]:
     if start_method is None:
         return [sys.executable, "-c", "from vimagen.cli import app; app()", *args]
-    # the pool's start method of converters.convert, set in the child before the command runs
+    # the pool's start method (converters.pool), set in the child before the command runs
     code = "import sys, converters.pool as c; c.START_METHOD = sys.argv.pop(1); from vimagen.cli import app; app()"
     return [sys.executable, "-c", code, start_method, *args]
 

@@ -34,8 +34,9 @@ BUCKETS = ("render", "physics", "queries", "textures", "meshes", "png", "pick", 
 # own time of the Python function making it. These functions do little besides those calls.
 _OWN = {
     ("world.py", "_camera_image"): "render",  # getCameraImage and the frame's conversion
-    ("world.py", "render"): "render", ("world.py", "_floor_frame"): "render", ("world.py", "_rgb"): "render",
-    ("world.py", "_render"): "render",  # the table's backdrop composite, the floor, a lone-object frame
+    ("world.py", "render"): "render",  # the table's backdrop composite
+    ("world.py", "_floor"): "render", ("world.py", "_segm"): "render", ("world.py", "_rgb_segm"): "render",
+    ("world.py", "_render"): "render",  # a lone-object frame
     ("world.py", "step"): "physics", ("effectors.py", "push"): "physics",  # stepSimulation
     ("world.py", "settle"): "queries", ("world.py", "surface_height"): "queries",
     ("world.py", "top_body_at"): "queries", ("world.py", "pose"): "queries", ("world.py", "set_pose"): "queries",

@@ -18,7 +18,7 @@ def rasterized(world: World, camera):
         rgba, _, seg = world_module._camera_image(world.bc, camera)
     finally:
         world.bc.changeVisualShape(TABLE_ID, -1, rgbaColor=world_module._HIDDEN_TABLE_RGBA)
-    return world_module._floor_frame(rgba, seg)
+    return world_module._rgb_segm(*world_module._floor(rgba, seg))
 
 
 def check_views(world, counts):
@@ -32,10 +32,9 @@ def check_views(world, counts):
 
 @pytest.mark.parametrize("task", ["visual_manipulation", "rearrange", "sweep_without_exceeding", "twist"])
 def test_frames_equal_the_rasterized_table(world, task):
-    partition = "L4" if task == "twist" else "train"
     counts = {"front": 0, "top": 0}
     for seed in range(3):
-        t = make_task(world, task, partition, seed)
+        t = make_task(world, task, "train", seed)
         t.reset()
         world.settle()
         check_views(world, counts)

@@ -55,8 +55,8 @@ def head():
             break
         _stop_group(proc)
     else:
-        logs = " | ".join(p.read_text(errors="replace").strip().splitlines()[-1] for p in sorted(Path(temp).glob(
-            "head-*.log")) if p.read_text(errors="replace").strip())
+        heads = (p.read_text(errors="replace").splitlines() for p in sorted(Path(temp).glob("head-*.log")))
+        logs = " | ".join(lines[-1].strip() for lines in heads if lines)  # each start's last word
         shutil.rmtree(temp, ignore_errors=True)
         pytest.fail(f"ray start --head did not come up twice: {logs}")
     try:

@@ -251,16 +251,16 @@ class World:
         back = _backdrop(camera)
         shown = seg >= 0
         over = shown & back.table
-        gap = np.abs(depth[over] - back.depth[over])
-        if gap.size and (gap <= TABLE_TIE_ULPS * back.spacing[over]).any():
+        objects, table = depth[over], back.depth[over]
+        if (np.abs(objects - table) <= TABLE_TIE_ULPS * back.spacing[over]).any():
             self.bc.changeVisualShape(TABLE_ID, -1, rgbaColor=_TABLE_RGBA)
             try:
                 rgba, _, seg = _camera_image(self.bc, camera)
             finally:
                 self.bc.changeVisualShape(TABLE_ID, -1, rgbaColor=_HIDDEN_TABLE_RGBA)
-            return _floor_frame(rgba, seg)
-        shown[over] = depth[over] < back.depth[over]
-        return _rgb(np.where(shown, rgba, back.rgba)), np.where(shown, seg & ((1 << 24) - 1), back.segm).astype(np.uint8)
+            return _rgb_segm(*_floor(rgba, seg))
+        shown[over] = objects < table
+        return _rgb_segm(np.where(shown, rgba, back.rgba), np.where(shown, _segm(seg), back.segm))
 
     def observe(self) -> Observation:
         """The table seen by the cameras in `views`; a view left out is None in the observation."""
@@ -400,9 +400,7 @@ def _backdrop(camera: Camera) -> _Backdrop:
         rgba, depth, seg = _camera_image(bc, camera)
     finally:
         bc.disconnect()
-    empty = seg < 0
-    rgba = np.where(empty, _FLOOR_RGBA, rgba)
-    segm = np.where(empty, PLANE_ID, seg & ((1 << 24) - 1)).astype(np.uint8)
+    rgba, segm = _floor(rgba, seg)
     for array in (rgba, segm, depth):
         array.flags.writeable = False
     return _Backdrop(rgba, segm, depth, segm == TABLE_ID, np.spacing(depth))
@@ -417,21 +415,26 @@ def _camera_image(bc: BulletClient, camera: Camera) -> tuple[np.ndarray, np.ndar
     return rgba, np.asarray(depth, np.float32).reshape(HEIGHT, WIDTH), np.asarray(seg, np.int32).reshape(HEIGHT, WIDTH)
 
 
-def _rgb(rgba: np.ndarray) -> np.ndarray:
-    """The (H, W, 3) uint8 RGB frame of packed RGBA pixels."""
-    return np.ascontiguousarray(rgba[:, :, None].view(np.uint8)[:, :, :3])
+def _segm(seg: np.ndarray, empty: int | None = None) -> np.ndarray:
+    """uint8 segmentation of raw values: the object ids (lower 24 bits), `empty` where nothing shows if given."""
+    ids = seg & ((1 << 24) - 1)
+    return (ids if empty is None else np.where(seg < 0, empty, ids)).astype(np.uint8)
 
 
-def _floor_frame(rgba: np.ndarray, seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """RGB and uint8 segmentation where pixels that show nothing show VIMA's floor (grey, id 0)."""
-    empty = seg < 0
-    return _rgb(np.where(empty, _FLOOR_RGBA, rgba)), np.where(empty, PLANE_ID, seg & ((1 << 24) - 1)).astype(np.uint8)
+def _floor(rgba: np.ndarray, seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Packed RGBA and uint8 segmentation where pixels that show nothing show VIMA's floor (grey, id 0)."""
+    return np.where(seg < 0, _FLOOR_RGBA, rgba), _segm(seg, PLANE_ID)
+
+
+def _rgb_segm(rgba: np.ndarray, segm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (H, W, 3) uint8 RGB frame of packed RGBA pixels, beside its segmentation."""
+    return np.ascontiguousarray(rgba[:, :, None].view(np.uint8)[:, :, :3]), segm
 
 
 def _render(bc: BulletClient, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     """RGB and uint8 segmentation of a lone-object render: pixels that show nothing are white, id NO_OBJECT."""
     rgba, _, seg = _camera_image(bc, camera)
-    return _rgb(rgba), np.where(seg < 0, NO_OBJECT, seg & ((1 << 24) - 1)).astype(np.uint8)
+    return _rgb_segm(rgba, _segm(seg, NO_OBJECT))
 
 
 @dataclass(frozen=True)
