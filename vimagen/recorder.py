@@ -22,6 +22,7 @@ from datasets import ClassLabel, Features, Image, List, Value
 from vimagen import GENERATOR_VERSION
 from vimagen.records import Action, Episode, ObjectInfo, Observation, Pose, PromptAsset
 from vimagen.sim.effectors import END_EFFECTORS
+from vimagen.writers import temp_name, write_json_atomic, write_text_atomic  # noqa: F401  (re-exported)
 
 # No PNG row filter: the frames are flat-shaded renders, which deflate compresses better unfiltered, and libpng's
 # adaptive choice among its five filters was most of the encoding time (issue 17: about 2x faster, 17 % smaller).
@@ -115,11 +116,6 @@ def episode_row(ep: Episode, config: dict) -> dict:
     }
 
 
-def temp_name(path: Path) -> Path:
-    """Where a file is written before it is renamed into place (hidden, unique per process)."""
-    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
-
-
 class ParquetShardWriter:
     """Context manager writing rows of `schema` to one Parquet shard; the file appears only when the block ends
     without error (temporary name, fsync, rename), so a shard on disk is complete or absent.
@@ -178,29 +174,6 @@ class ShardWriter(ParquetShardWriter):
 
     def write(self, episode: Episode) -> None:
         self.write_row(episode_row(episode, self.config))
-
-
-def write_text_atomic(path: str | os.PathLike, text: str) -> bool:
-    """Write `text` to `path` (temporary name, then rename) unless the file already holds exactly that: nothing is
-    written when nothing changed (a finished dataset on read-only storage stays readable). Returns whether it
-    wrote."""
-    path = Path(path)
-    try:
-        if path.read_text() == text:
-            return False
-    except (OSError, UnicodeDecodeError):
-        pass
-    tmp = temp_name(path)
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return True
-
-
-def write_json_atomic(path: str | os.PathLike, data) -> bool:
-    return write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
 def file_sha256(path: str | os.PathLike) -> str:
