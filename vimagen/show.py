@@ -44,7 +44,9 @@ def rotation_degrees(action: dict) -> int:
     return int(round(turn)) if np.isfinite(turn) else 0
 
 
-def _draw_action(img: np.ndarray, view: str, action: dict, k: int) -> None:
+def draw_action(img: np.ndarray, view: str, action: dict, k: int) -> None:
+    """Draw action k (pick / sweep start, place / sweep end, the arrow between, its number and turn) on `img`, a
+    frame of `view`, in place. `action` holds pose0/pose1 positions and rotations, as a shard's action does."""
     cam = CAMERAS[view]
     p0 = tuple(int(v) for v in cam.pixel(*action["pose0_position"]))
     p1 = tuple(int(v) for v in cam.pixel(*action["pose1_position"]))
@@ -90,9 +92,18 @@ def _row(tiles: list[np.ndarray], width: int) -> np.ndarray:
     return row
 
 
-def _views(cells: dict) -> list[str]:
+def views(cells: dict) -> list[str]:
     """The views an observation or prompt asset holds: both, or the front alone (`vimagen eval --record policy`)."""
     return [v for v in ("front", "top") if cells.get(f"rgb_{v}") is not None]
+
+
+def drawn_observation(obs: dict, view: str, action: dict | None, t: int) -> np.ndarray:
+    """Observation t's `view` frame (RGB) with `action`, the action taken from it, drawn on it (none: as recorded).
+    Raises DamagedEpisode when the frame does not decode."""
+    img = _image(obs[f"rgb_{view}"], f"observation {t} {view}").copy()
+    if action is not None:
+        draw_action(img, view, action, t)
+    return img
 
 
 def contact_sheet(row: dict) -> np.ndarray:
@@ -109,15 +120,13 @@ def contact_sheet(row: dict) -> np.ndarray:
     effector = row.get("end_effector")
     blocks = [text, legend(width, END_EFFECTORS[effector] if isinstance(effector, int) else effector)]
     assets = [_label(_image(a[f"rgb_{v}"], f"prompt asset {a['name']} {v}"), f"{{{a['name']}}} {a['type']} {v}")
-              for a in row["prompt_assets"] for v in _views(a)]
+              for a in row["prompt_assets"] for v in views(a)]
     for i in range(0, len(assets), 4):
         blocks.append(_row(assets[i: i + 4], width))
     for t, obs in enumerate(row["observations"]):
         tiles = []
-        for view in _views(obs):
-            img = _image(obs[f"rgb_{view}"], f"observation {t} {view}").copy()
-            if t < len(row["actions"]):
-                _draw_action(img, view, row["actions"][t], t)
+        for view in views(obs):
+            img = drawn_observation(obs, view, row["actions"][t] if t < len(row["actions"]) else None, t)
             tiles.append(_label(img, f"obs {t} {view}" + (_action_label(row["actions"][t], t)
                                                           if t < len(row["actions"]) else "")))
         blocks.append(_row(tiles, width))
