@@ -358,6 +358,10 @@ app.command("eval")(one_line_errors(resumable=True)(_eval))
 app.command("sweep")(one_line_errors(resumable=True)(_sweep))
 app.command("compare-sweeps")(one_line_errors()(_compare))
 
+from vimagen.report.cli import report_command as _report  # noqa: E402
+
+app.command("report")(one_line_errors()(_report))
+
 
 def main() -> None:  # pragma: no cover
     app()
