@@ -125,8 +125,9 @@ def sites(eval_run, sweep_run, small_dataset, learning_run, tmp_path_factory):
 def browser():
     if not CHROMIUM.exists():
         pytest.skip("Debian's chromium is not installed (apt-get install chromium); .ci/run installs it")
-    playwright = pytest.importorskip("playwright.sync_api")
-    with playwright.sync_playwright() as p:
+    from playwright.sync_api import sync_playwright  # the test extra's; it drives the browser it is given
+
+    with sync_playwright() as p:
         b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         yield b
         b.close()
@@ -292,11 +293,14 @@ def test_a_report_refuses_an_output_it_did_not_write(eval_run, sweep_run, tmp_pa
     ("missing", "does not exist"),
     ("empty", "is not an evaluation (eval.json), a sweep"),
     ("learn-unfinished", "has no report.json yet"),
+    ("conversion", "is a conversion (of `vimagen convert`)"),
 ])
 def test_bad_input_is_one_line_and_leaves_nothing(tmp_path, source, message):
     (tmp_path / "empty").mkdir()
     (tmp_path / "learn-unfinished").mkdir()
     (tmp_path / "learn-unfinished" / "learn.log").write_text("$ vimagen generate\n")
+    (tmp_path / "conversion").mkdir()
+    (tmp_path / "conversion" / "meta.json").write_text('{"kind": "conversations"}')
     out = tmp_path / "site"
     result = invoke("report", tmp_path / source, "--out", out)
     assert result.exit_code == 2 and message in result.output, result.output

@@ -9,6 +9,7 @@ Templates, the stylesheet and the filter script are package data in `templates/`
 """
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +41,12 @@ def input_kind(path: Path) -> str:
     for kind, test in zip(KINDS, (is_evaluation, is_sweep, is_learning_run, is_dataset)):
         if test(path):
             return kind
+    try:  # a conversion's meta.json (the test of vimagen.cli.is_conversion, which this package does not import)
+        converted = json.loads((path / "meta.json").read_text()).get("kind") == "conversations"
+    except (OSError, ValueError, AttributeError):
+        converted = False
+    if converted:
+        raise ReportError(f"{path} is a conversion (of `vimagen convert`); report the dataset it was converted from")
     raise ReportError(f"{path} is not an evaluation (eval.json), a sweep (sweep.json), a learning run (report.json "
                       "of benchmarks/learn.py) or a generated dataset (manifest.json); give one of those")
 

@@ -19,7 +19,6 @@ def report_command(
     """Write a static HTML report (pages and PNGs; open OUT/index.html from disk): per-task success with Wilson
     intervals, every episode filterable by task, partition and outcome, a page per episode with the action drawn
     on each observation and the answer as written; a sweep's plot and table; a learning run's curves."""
-    from vimagen.cli import is_conversion
     from vimagen.cliutil import UsageError, check_out_path, console, fail, plural
     from vimagen.report import ReportError, write_report
 
@@ -34,8 +33,6 @@ def report_command(
             console.print(f"{plural(count[0], 'episode page')} written ({count[0] / (last - t0):.0f}/s)")
 
     try:
-        if is_conversion(source):
-            raise UsageError(f"{source} is a conversion (of `vimagen convert`); report its source dataset")
         check_out_path(out)
         done = write_report(source, out, on_episode=progress)
     except (UsageError, ReportError) as err:
