@@ -16,7 +16,7 @@ from pathlib import Path
 
 from vimagen.report.site import MARKER, ReportError
 
-__all__ = ["MARKER", "ReportError", "Report", "input_kind", "write_report"]
+__all__ = ["MARKER", "Report", "ReportError", "input_kind", "write_report"]
 KINDS = ("evaluation", "sweep", "learning run", "dataset")
 
 

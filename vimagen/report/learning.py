@@ -167,7 +167,7 @@ def write_learning(site: Site, run: LearningView, title: str, on_episode=None) -
     for key, name in EVALS.items():
         new += write_evaluation(site.part(name), run.evals[key], f"{title}: {key} ({name})", up="../index.html",
                                 on_episode=on_episode)
-    for against in ("step", "minutes"):
+    for against in ("step", "minutes") if len(run.clock) > 1 else ("step",):  # minutes need a saved clock
         plot_curves(site.path(f"curves-{against}.png"), run, against)
     total = sum(run.seconds.values())
     split = [(stage, s, 100 * s / total if total else 0.0) for stage, s in run.seconds.items()]

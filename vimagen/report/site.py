@@ -14,11 +14,10 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from vimagen import __version__
-from vimagen.recorder import PNG_PARAMS
+from vimagen.recorder import encode_png
 from vimagen.writers import TEMP_NAME, write_bytes_atomic, write_json_atomic, write_text_atomic
 
 MARKER = "vimagen-report.json"  # what says the directory is a report, and of which input
@@ -44,7 +43,7 @@ class Site:
 
     root: Path
     base: str = ""
-    env: object = None
+    env: object = None  # the jinja2 Environment of the package's templates
 
     def path(self, rel: str) -> Path:
         return self.root / self.base / rel
@@ -59,17 +58,12 @@ class Site:
 
     def page(self, rel: str, template: str, **context) -> None:
         """Render `template` into page `rel` (relative to this part)."""
-        if self.env is None:
-            self.env = _templates()
         text = self.env.get_template(template).render(static=self.up(rel) + "static/", version=__version__,
                                                       **context)
         write_text_atomic(self.path(rel), text)
 
     def png(self, rel: str, rgb: np.ndarray) -> None:
-        ok, buf = cv2.imencode(".png", rgb[:, :, ::-1], PNG_PARAMS)
-        if not ok:
-            raise ReportError(f"cannot encode {self.path(rel)} as PNG")
-        self.write(rel, buf.tobytes())
+        self.write(rel, encode_png(rgb))  # the recorder's PNG settings
 
     def write(self, rel: str, data: bytes) -> None:
         write_bytes_atomic(self.path(rel), data)
@@ -115,7 +109,7 @@ def open_site(out: Path, source: Path, kind: str) -> Site:
     _remove_temporaries(out)
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / MARKER, _marker(source, kind))
-    site = Site(out)
+    site = Site(out, env=_templates())
     for name in STATIC:
         write_text_atomic(site.path(f"static/{name}"),
                           resources.files("vimagen.report").joinpath("templates", name).read_text())
