@@ -100,9 +100,10 @@ def learning_run(eval_run, tmp_path_factory):
     args = {"work": str(work), "tasks": "visual_manipulation,rotate", "preset": "tiny", "sets": "d-inbc,obj_loc",
             "episodes_per_task": "2", "batch": "2", "lr": "0.0015", "max_steps": "200", "train_minutes": "90.0",
             "loop_episodes": "2", "device": "cpu"}
-    (work / "report.json").write_text(json.dumps({
-        "args": args, "untrained": eval_figures(work / "eval-untrained"), "trained": eval_figures(work / "eval-trained"),
-        "curve": curve(work / "run"), "seconds": {"generate": 10.0, "convert": 5.0, "train": 180.0}}, indent=2))
+    figures = {key: eval_figures(work / f"eval-{key}") for key in ("untrained", "trained")}
+    (work / "report.json").write_text(json.dumps({"args": args, **figures, "curve": curve(work / "run"),
+                                                  "seconds": {"generate": 10.0, "convert": 5.0, "train": 180.0}},
+                                                 indent=2))
     return work
 
 
@@ -193,8 +194,12 @@ def test_eval_report_lists_every_episode_filters_them_and_shows_the_answer_as_wr
     assert page.errors == []
 
 
-def test_eval_episode_page_draws_the_parsed_action_and_keeps_the_final_scene(sites, page):
+def test_eval_episode_page_draws_the_parsed_action_and_keeps_the_final_scene(sites, page, eval_run):
+    from vimagen.dataset import find_episode, load_episode
+
     open_page(page, sites / "eval" / "episodes" / "rotate-L1-0200000.html")
+    row = load_episode(eval_run, find_episode(eval_run, "rotate", 200_000))
+    assert page.inner_text("pre.answer") == row["step_records"][0]["answer"]  # <p>, <b> and all, as written
     text = page.inner_text("body")
     assert "parsed" in text and "pick at (" in text and "turn " in text and "latency" in text
     assert page.locator("#final img").count() == 2  # --record full kept the scene after the last action, both views

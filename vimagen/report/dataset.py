@@ -3,6 +3,7 @@
 episode with its actions drawn, as `vimagen show` draws them (report/episode.py)."""
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -53,7 +54,8 @@ def read_dataset(path: Path) -> DatasetView:
     return DatasetView(path, stats, entries, shards)
 
 
-def write_dataset(site: Site, data: DatasetView, title: str, on_episode=None) -> int:
+def write_dataset(site: Site, data: DatasetView, title: str,
+                  on_episode: Callable[[], None] | None = None) -> int:
     """Write the dataset's index and every episode page not yet written; returns the pages written now."""
     pending = {e.episode_id for e in data.entries if not site.exists(e.href)}
     new = 0

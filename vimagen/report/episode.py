@@ -134,7 +134,8 @@ def write_episode(site: Site, row: dict, facts: list[tuple[str, str]], back: str
         else:
             prompt.append(("{" + piece + "}", pictures.get(piece)))
     info = json.loads(row.get("task_info") or "{}")
-    facts = facts + [(k.replace("_", " "), str(v)) for k, v in sorted(info.items())]
+    facts = [("task", row["task"]), ("partition", row["partition"]), ("seed", str(row["seed"]))] + facts \
+        + [(k.replace("_", " "), str(v)) for k, v in sorted(info.items())]
     objects = [(o["obj_id"], f"{o['texture']} {o['shape']}", o["role"]) for o in row["objects"]]
     legend_rel = write_legend(site, end_effector)
     view = EpisodeView(row["episode_id"], facts, prompt, assets, objects, steps, final,

@@ -8,6 +8,7 @@ gives the report of what it has done so far, said on the page.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -151,7 +152,8 @@ def config_facts(config: dict) -> list[tuple[str, str]]:
             ("step budget", str(config.get("max_steps"))), ("record", str(config.get("record")))]
 
 
-def write_evaluation(site: Site, run: EvalRunView, title: str, up: str | None = None, on_episode=None) -> int:
+def write_evaluation(site: Site, run: EvalRunView, title: str, up: str | None = None,
+                     on_episode: Callable[[], None] | None = None) -> int:
     """Write the run's index (this part's index.html) and every episode page not yet written. `up`: a link back to
     the report this one sits in. Returns the pages written now."""
     new = 0

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -156,12 +157,13 @@ def before_after(run: LearningView) -> list[BeforeAfter]:
         bk, bn = before.pooled(p)
         ak, an = after.pooled(p)
         parsed = [run.figures["trained"].get(t, {}) for t in after.tasks()]
-        lines.append(BeforeAfter(p, "", (bk, bn, *wilson(bk, bn)), (ak, an, *wilson(ak, an)),
-                                 f"{sum(f.get('first_parsed', 0) for f in parsed)}/{sum(f.get('n', 0) for f in parsed)}"))
+        first = sum(f.get("first_parsed", 0) for f in parsed), sum(f.get("n", 0) for f in parsed)
+        lines.append(BeforeAfter(p, "", (bk, bn, *wilson(bk, bn)), (ak, an, *wilson(ak, an)), f"{first[0]}/{first[1]}"))
     return lines
 
 
-def write_learning(site: Site, run: LearningView, title: str, on_episode=None) -> int:
+def write_learning(site: Site, run: LearningView, title: str,
+                   on_episode: Callable[[], None] | None = None) -> int:
     """Write both evaluations' reports, the curves and the run's index; returns the episode pages written."""
     new = 0
     for key, name in EVALS.items():

@@ -4,6 +4,7 @@ evaluation, which is written inside this one (report/evaluation.py) in the folde
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlencode
@@ -84,7 +85,8 @@ def sweep_lines(sweep: SweepView) -> list[SweepLine]:
     return [SweepLine(p, t, c) for (p, t), c in cells.items()]
 
 
-def write_sweep(site: Site, sweep: SweepView, title: str, on_episode=None) -> int:
+def write_sweep(site: Site, sweep: SweepView, title: str,
+                on_episode: Callable[[], None] | None = None) -> int:
     """Write each level's evaluation report, the plot and the sweep's index; returns the episode pages written."""
     new = 0
     for level, run in sweep.cells.items():
