@@ -316,3 +316,27 @@ def test_a_report_inside_its_input_is_refused(eval_run):
     result = invoke("report", eval_run, "--out", eval_run / "site")
     assert result.exit_code == 2 and "inside its own input" in result.output
     assert not (eval_run / "site").exists()
+
+
+def test_a_damaged_frame_is_one_line_and_exit_1(eval_run, tmp_path):
+    """As `vimagen show` reports a damaged episode: an observation whose PNG does not decode names its episode."""
+    import pyarrow.parquet as pq
+
+    from vimagen.evaluation.records import EVAL_SCHEMA
+    from vimagen.recorder import ParquetShardWriter, file_sha256
+
+    run = tmp_path / "run"
+    shutil.copytree(eval_run, run)
+    shard = run / "rotate-L1-00000.parquet"
+    rows = pq.read_table(shard).to_pylist()
+    rows[0]["observations"][0]["rgb_front"]["bytes"] = b"not a png"
+    with ParquetShardWriter(shard, EVAL_SCHEMA, 8) as writer:
+        for row in rows:
+            writer.write_row(row)
+    meta = json.loads((run / "eval.json").read_text())
+    meta["outputs"][shard.name] = {"bytes": shard.stat().st_size, "sha256": file_sha256(shard)}
+    (run / "eval.json").write_text(json.dumps(meta))
+    result = invoke("report", run, "--out", tmp_path / "site")
+    assert result.exit_code == 1 and "episode rotate-L1-0200000 of the input is damaged" in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert not (tmp_path / "site" / "episodes" / "rotate-L1-0200000.html").exists()

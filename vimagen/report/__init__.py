@@ -81,6 +81,8 @@ def write_report(source: Path, out: Path, on_episode: Callable[[], None] | None 
             writer = {"evaluation": evaluation.write_evaluation, "sweep": sweep.write_sweep,
                       "learning run": learning.write_learning, "dataset": dataset.write_dataset}[kind]
             written = writer(site, view, title, on_episode=on_episode)
+    except ReportError:
+        raise
     except ValueError as err:  # another report is writing there (locked's one line)
         raise ReportError(str(err)) from None
     return Report(kind, pages, written)

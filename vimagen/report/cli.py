@@ -21,6 +21,7 @@ def report_command(
     on each observation and the answer as written; a sweep's plot and table; a learning run's curves."""
     from vimagen.cliutil import UsageError, check_out_path, console, fail, plural
     from vimagen.report import ReportError, write_report
+    from vimagen.report.site import DamagedInput
 
     t0 = last = time.perf_counter()
     count = [0]
@@ -35,6 +36,8 @@ def report_command(
     try:
         check_out_path(out)
         done = write_report(source, out, on_episode=progress)
+    except DamagedInput as err:
+        fail(str(err), code=1)
     except (UsageError, ReportError) as err:
         fail(str(err))
     seconds = time.perf_counter() - t0

@@ -16,7 +16,7 @@ from vimagen.generation.manifest import MANIFEST
 from vimagen.generation.stats import COLUMNS, DatasetStats, dataset_stats, rows
 from vimagen.report.episode import page_name, thumbnail, write_episode
 from vimagen.report.evaluation import EpisodeEntry
-from vimagen.report.site import ReportError, Site
+from vimagen.report.site import DamagedInput, ReportError, Site
 
 
 @dataclass
@@ -47,7 +47,7 @@ def read_dataset(path: Path) -> DatasetView:
                 entries.append(EpisodeEntry(eid, task, partition, seed, "success", n, "", page_name(eid),
                                             thumbnail(eid)))
     except (ValueError, OSError, pa.ArrowException) as err:
-        raise ReportError(f"dataset {path}: {str(err).splitlines()[0]}") from None
+        raise DamagedInput(f"dataset {path}: {str(err).splitlines()[0]}") from None
     if not shards:
         raise ReportError(f"dataset {path} has no shard yet; report it once `vimagen generate` has finished one")
     entries.sort(key=lambda e: (e.task, e.partition, e.seed))

@@ -12,8 +12,8 @@ import json
 import re
 from dataclasses import dataclass, field
 
-from vimagen.report.site import Site
-from vimagen.show import drawn_observation, legend, rotation_degrees, views
+from vimagen.report.site import DamagedInput, Site
+from vimagen.show import DamagedEpisode, drawn_observation, legend, rotation_degrees, views
 from vimagen.sim.effectors import END_EFFECTORS, SPATULA
 
 _ASSET_TAG = re.compile(r"\{([A-Za-z0-9_]+)\}")  # a prompt's placeholder, e.g. {dragged_obj}
@@ -113,7 +113,12 @@ def write_episode(site: Site, row: dict, facts: list[tuple[str, str]], back: str
         shots = []
         if t < len(observations):
             for v in views(observations[t]):
-                site.png(f"{folder}/obs{t}-{v}.png", drawn_observation(observations[t], v, action, t))
+                try:
+                    drawn = drawn_observation(observations[t], v, action, t)
+                except DamagedEpisode as err:
+                    raise DamagedInput(f"episode {row['episode_id']} of the input is damaged ({err}); generate (or "
+                                      "evaluate) the shard that holds it again") from None
+                site.png(f"{folder}/obs{t}-{v}.png", drawn)
                 shots.append(Picture(f"{local}/obs{t}-{v}.png", f"observation {t} {v}"))
         step = StepView(t + 1, shots, None if action is None else action_text(action, end_effector))
         if records is not None:

@@ -20,7 +20,7 @@ from vimagen.evaluation.run import EVAL_META, KIND, EvalConfig, EvalError, plan,
 from vimagen.evaluation.summary import Summary, TaskResult, summarise
 from vimagen.records import episode_id
 from vimagen.report.episode import page_name, thumbnail, write_episode
-from vimagen.report.site import ReportError, Site
+from vimagen.report.site import DamagedInput, ReportError, Site
 from vimagen.sim.partitions import PARTITIONS
 
 OUTCOMES = ("success", "parse failure", "policy error", "step budget spent", "other failure")
@@ -97,7 +97,7 @@ def read_evaluation(path: Path) -> EvalRunView:
     try:
         rows = read_rows(path, done)
     except (OSError, EvalError, pa.ArrowException) as err:
-        raise ReportError(f"evaluation {path} has a damaged shard ({str(err).splitlines()[0]}); run the same "
+        raise DamagedInput(f"evaluation {path} has a damaged shard ({str(err).splitlines()[0]}); run the same "
                           f"`vimagen eval` again to evaluate it again") from None
     summary = summarise(rows, config)
     order = {p: i for i, p in enumerate(PARTITIONS)}

@@ -28,6 +28,10 @@ class ReportError(ValueError):
     """An input that is not a report's, or an output that is not ours: one line."""
 
 
+class DamagedInput(ReportError):
+    """An input whose shard or image does not read (exit 1, as `vimagen show` reports a damaged episode)."""
+
+
 def _templates():
     import jinja2
 
