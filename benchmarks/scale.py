@@ -24,7 +24,8 @@ from collections import defaultdict
 from pathlib import Path
 
 from vimagen.generation.backends import LocalBackend
-from vimagen.generation.generate import EpisodeDone, Job, episodes_per_task, run_job
+from vimagen.generation.generate import run_job
+from vimagen.generation.job import EpisodeDone, Job, episodes_per_task
 from vimagen.recorder import GenerationConfig
 from vimagen.sim.partitions import DEFAULT_SEED, PARTITION_TASKS
 from vimagen.sim.tasks import TASKS

@@ -26,9 +26,11 @@ import pyarrow.parquet as pq
 from detectors import ExactDetector, NoiseError, parse_noise
 from vimagen import GENERATOR_VERSION
 from vimagen.dataset import Source, open_source
-from vimagen.generation.generate import TEMP_NAME, locked, row_config
+from vimagen.generation.job import row_config
+from vimagen.generation.lock import locked
 from vimagen.generation.manifest import differences
-from vimagen.recorder import file_sha256, write_json_atomic
+from vimagen.recorder import file_sha256
+from vimagen.writers import TEMP_NAME, write_json_atomic
 
 from .auxiliary import AUX_SETS, aux_samples
 from .episodes import ConvertError, DatasetError, check_actions, open_shard, read_episodes, shard_paths

@@ -14,8 +14,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from vimagen.generation.generate import TEMP_NAME, is_busy
+from vimagen.generation.lock import is_busy
 from vimagen.recorder import file_sha256
+from vimagen.writers import TEMP_NAME
 
 from .convert import EXPORT_DIRS, KIND, is_ours, read_meta
 from .episodes import ConvertError

@@ -309,7 +309,7 @@ def test_unwritable_cache_is_refused_before_the_run(tmp_path):
 
 
 def test_worker_storage_errors_reach_the_parent_as_oserror(tmp_path):
-    from vimagen.generation.backends import WorkerFailed
+    from vimagen.generation.workers import WorkerFailed
 
     failed = WorkerFailed(0, "x", errno.ENOSPC, "No space left on device", str(tmp_path / "s.parquet"))
     err = OSError(failed.errno, failed.strerror, failed.filename)  # what LocalBackend raises for it
@@ -435,7 +435,7 @@ def test_plain_per_task_rates_count_from_each_tasks_first_episode(monkeypatch):
     import vimagen.generation.progress as progress
     from rich.console import Console
 
-    from vimagen.generation.generate import EpisodeDone, Job
+    from vimagen.generation.job import EpisodeDone, Job
     from vimagen.generation.manifest import Manifest
     from vimagen.recorder import GenerationConfig
 
@@ -457,7 +457,7 @@ def test_plain_per_task_rates_count_from_each_tasks_first_episode(monkeypatch):
 def test_terminal_bars_start_each_tasks_clock_at_its_first_episode():
     from rich.console import Console
 
-    from vimagen.generation.generate import EpisodeDone, Job
+    from vimagen.generation.job import EpisodeDone, Job
     from vimagen.generation.manifest import Manifest
     from vimagen.generation.progress import GenerationProgress
     from vimagen.recorder import GenerationConfig

@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 from vimagen.cli import app
 from vimagen.dataset import image, iter_episodes
-from vimagen.generation.generate import Job, dispatch_order, episodes_per_task
+from vimagen.generation.job import Job, dispatch_order, episodes_per_task
 from vimagen.generation.manifest import load_manifest
 from vimagen.generation.stats import dataset_stats
 from vimagen.generation.validate import validate

@@ -155,7 +155,8 @@ def generate(
 ) -> None:
     """Run the oracle and record successful episodes as Parquet shards, in parallel and resumably."""
     from vimagen.generation.backends import make_backend
-    from vimagen.generation.generate import SEED_STRIDE, GenerationError, Job, run_job
+    from vimagen.generation.generate import run_job
+    from vimagen.generation.job import SEED_STRIDE, GenerationError, Job
     from vimagen.generation.manifest import load_manifest
     from vimagen.generation.progress import make_progress
     from vimagen.recorder import GenerationConfig
@@ -250,7 +251,7 @@ def validate(
                                "whose hashes were fixed up. A shard costs what generating it did."),
 ) -> None:
     """Check every shard (schema, images, T+1 observations, actions in the workspace) and the manifest."""
-    from vimagen.generation.generate import is_busy
+    from vimagen.generation.lock import is_busy
     from vimagen.generation.validate import validate as check
     from vimagen.quiet import silenced
 

@@ -10,6 +10,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from vimagen.generation.lock import is_busy
 from vimagen.generation.manifest import MANIFEST, Manifest, load_manifest
 from vimagen.recorder import decode_png, file_sha256
 
@@ -128,8 +129,6 @@ def open_source(dataset: str | Path, allow_partial: bool = False) -> Source:
     an incomplete or running one gives the shards finished so far. A single shard file is taken as it is.
 
     Raises FileNotFoundError (no such dataset or no shards) or ValueError (one line naming what is missing)."""
-    from vimagen.generation.generate import is_busy
-
     path = Path(dataset)
     shards = shard_paths(path)
     if path.is_file():

@@ -328,7 +328,7 @@ def _worker_policy(spec: str, policy_options: dict):
 def run_unit(unit: EvalUnit, out_dir: Path, config: EvalConfig, world, policy,
              watch: ServerWatch | None = None, on_episode: Callable[[bool], None] | None = None) -> UnitDone:
     """Evaluate one unit's seeds into its shard (none when `watch` stops the run: the shard is left absent)."""
-    from vimagen.generation.generate import drive
+    from vimagen.generation.job import drive
 
     return drive(iter_unit(unit, out_dir, config, world, policy, watch), on_episode)
 
@@ -495,7 +495,7 @@ def run_eval(out: str | Path, config: EvalConfig, workers: int = 1, policy_optio
     the same. Raises EvalError for unusable input or output (RunFailed when the run cannot go on), PolicyError when
     the policy cannot be built."""
     from vimagen.evaluation.summary import summarise, write_summary
-    from vimagen.generation.generate import locked
+    from vimagen.generation.lock import locked
 
     out = Path(out)
     policy_options = {"model": config.model, **(policy_options or {})}

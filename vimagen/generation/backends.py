@@ -23,8 +23,11 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from vimagen.generation import workers
-from vimagen.generation.generate import EpisodeDone, GenerationError, UnitResult, WorkUnit, iter_unit
-from vimagen.recorder import GenerationConfig, temp_name
+from vimagen.generation.generate import iter_unit
+from vimagen.generation.job import EpisodeDone, GenerationError, UnitResult, WorkUnit
+from vimagen.generation.workers import WorkerFailed
+from vimagen.recorder import GenerationConfig
+from vimagen.writers import temp_name
 from vimagen.sim.world import World
 
 BACKENDS = ("local", "ray")
@@ -36,17 +39,6 @@ def default_workers() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
         return os.cpu_count() or 1
-
-
-@dataclass(frozen=True)
-class WorkerFailed:
-    """A worker's exception; an OSError travels as its parts, raised again in the parent."""
-
-    worker: int
-    message: str
-    errno: int | None = None
-    strerror: str | None = None
-    filename: str | None = None
 
 
 # --------------------------------------------------------------------------------------------- local

@@ -12,7 +12,8 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from vimagen.recorder import write_json_atomic
+from vimagen.generation.job import Job
+from vimagen.writers import write_json_atomic
 
 MANIFEST = "manifest.json"
 META = "meta.json"
@@ -103,8 +104,6 @@ class Manifest:
 
     def missing(self) -> list[str]:
         """The planned shards not done yet, in plan order (empty when complete or when the job is unusable)."""
-        from vimagen.generation.generate import Job
-
         try:
             planned = [u.shard_name for u in Job.from_fingerprint(self.job).units()]
         except (KeyError, TypeError, ValueError):

@@ -10,7 +10,9 @@ import os
 import shutil
 from pathlib import Path
 
-from vimagen.generation.generate import Job, finish, locked, shard_intact
+from vimagen.generation.generate import finish, shard_intact
+from vimagen.generation.job import Job
+from vimagen.generation.lock import locked
 from vimagen.generation.manifest import Manifest, differences, load_manifest
 from vimagen.recorder import temp_name
 

@@ -14,7 +14,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
 from rich.text import Text
 
-from vimagen.generation.generate import EpisodeDone, Job
+from vimagen.generation.job import EpisodeDone, Job
 from vimagen.generation.manifest import Manifest
 
 PLAIN_SECONDS = 5.0  # between two progress lines in a log

@@ -11,7 +11,8 @@ import tempfile
 from pathlib import Path
 
 from vimagen import GENERATOR_VERSION
-from vimagen.generation.generate import Job, drive, iter_unit
+from vimagen.generation.generate import iter_unit
+from vimagen.generation.job import Job, drive
 from vimagen.recorder import file_sha256
 
 

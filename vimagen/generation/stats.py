@@ -14,6 +14,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from vimagen.dataset import parquet_files
 from vimagen.generation.manifest import Manifest, load_manifest
 
 
@@ -63,8 +64,6 @@ def dataset_stats(path: str | Path) -> DatasetStats:
     except ValueError:
         manifest = None
     groups: dict[tuple[str, str], GroupStats] = {}
-    from vimagen.dataset import parquet_files
-
     for shard in parquet_files(path):
         try:
             table = pq.ParquetFile(shard).read(columns=["task", "partition", "actions"])

@@ -15,16 +15,9 @@ from pathlib import Path
 import pyarrow.parquet as pq
 from datasets import Features
 
-from vimagen.generation.generate import (
-    SEED_STRIDE,
-    Job,
-    WorkUnit,
-    foreign_entries,
-    is_busy,
-    is_temporary,
-    row_config,
-    summary,
-)
+from vimagen.generation.generate import foreign_entries, is_temporary, summary
+from vimagen.generation.job import SEED_STRIDE, Job, WorkUnit, row_config
+from vimagen.generation.lock import is_busy
 from vimagen.generation.manifest import CARD, MANIFEST, META, Manifest, UnitRecord, differing, load_manifest, short
 from vimagen.recorder import EPISODE_FEATURES, SCHEMA, VIEWS, decode_png, file_sha256
 from vimagen.records import episode_id

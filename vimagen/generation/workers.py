@@ -13,18 +13,32 @@ import os
 import signal
 import sys
 import traceback
+from dataclasses import dataclass
 
 FORKSERVER_PARENT = "VIMAGEN_FORKSERVER_PARENT"  # environment: the pid convert's forkserver dies with
+
+
+@dataclass(frozen=True)
+class WorkerFailed:
+    """A worker's exception; an OSError travels as its parts, raised again in the parent."""
+
+    worker: int
+    message: str
+    errno: int | None = None
+    strerror: str | None = None
+    filename: str | None = None
 
 
 def main(index: int, parent: int, todo, events, out_dir: str, config: dict) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # until the world exists nothing can be half-written
     _die_with_parent(parent)
+    # Imported here, past prctl: converters/pool.py imports this module for FORKSERVER_PARENT alone and must stay
+    # light, and a worker that outlives its parent must not get as far as building a world.
     from pathlib import Path
 
-    from vimagen.generation.backends import WorkerFailed
-    from vimagen.generation.generate import GenerationError, drive, iter_unit
+    from vimagen.generation.generate import iter_unit
+    from vimagen.generation.job import GenerationError, drive
     from vimagen.recorder import GenerationConfig
     from vimagen.sim.world import World
 
