@@ -211,6 +211,32 @@ def test_user_callable_policy_and_the_budget(tmp_path, monkeypatch):
     sys.modules.pop("mypolicies", None)
 
 
+def test_a_package_registers_its_own_policy_as_an_entry_point(tmp_path, monkeypatch):
+    """What `pip install` of a package whose pyproject.toml names a `vimagen.policies` entry point leaves: its
+    dist-info, found on sys.path. A registered name whose module is absent is one line with its install hint."""
+    from vimagen.evaluation.policies import PolicyError, registered
+
+    (tmp_path / "their_policies.py").write_text("def make_policy(arg, **options):\n"
+                                                "    return lambda request: f'fixed {arg}'\n")
+    info = tmp_path / "their_policies-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: their-policies\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text("[vimagen.policies]\ntheirs = their_policies:make_policy\n"
+                                           "gone = no_such_module_here:make_policy\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    registered.cache_clear()
+    try:
+        assert {"oracle", "detector-oracle", "openai", "litevlp", "theirs"} <= set(registered())
+        assert load_policy("theirs:7")(None) == "fixed 7"
+        with pytest.raises(PolicyError, match="policy 'gone' cannot be loaded .*no_such_module_here"):
+            load_policy("gone")
+    finally:
+        monkeypatch.undo()
+        registered.cache_clear()
+        sys.modules.pop("their_policies", None)
+    assert "theirs" not in registered()
+
+
 def test_noisy_detector_oracle_is_reproducible(world):
     options = EvalOptions(noise=parse_noise("loc=0.5,drop=0.2"))
     policy = load_policy("detector-oracle")

@@ -503,13 +503,13 @@ def run_eval(out: str | Path, config: EvalConfig, workers: int = 1, policy_optio
         if getattr(config, key):
             policy_options[key] = getattr(config, key)
     units = plan(config, unit_size)
-    from vimagen.evaluation.policies import POLICIES, check_policy, load_policy, split_spec
+    from vimagen.evaluation.policies import check_policy, load_policy, registered, split_spec
 
     policy = None
     check_policy(config.policy, **policy_options)  # before any output: a bad policy leaves nothing
     # A `module:callable` policy is the user's code: it runs in a spawned worker even with one, so an os._exit or a
     # crash in it is a one-line error with the temporaries removed, not a silent end of this process.
-    contained = split_spec(config.policy)[0] not in POLICIES
+    contained = split_spec(config.policy)[0] not in registered()
     if workers <= 1 and backend == "local" and not contained:
         policy = load_policy(config.policy, **policy_options)
     if out.exists() and not out.is_dir():

@@ -1,32 +1,41 @@
-"""Policies for `vimagen eval`: a registry of names to factories, imported only when used.
+"""Policies for `vimagen eval`: names registered as entry points, each factory imported only when used.
 
 A spec is `name` or `name:ARG` (`openai:http://127.0.0.1:8000/v1`, `litevlp:/path/ckpt`), or `package.module:fn`
-for a user's own policy (`fn(request) -> str`). A factory is called `factory(arg, **options)` (options: `model`,
+for a user's own policy (`fn(request) -> str`). The names are the entry points of the group `vimagen.policies`
+(ours are in pyproject.toml); a package registers its own the same way, in its own pyproject.toml:
+
+    [project.entry-points."vimagen.policies"]
+    mypolicy = "mypackage.policy:make_policy"
+
+A factory is called `factory(arg, **options)` (options: `model`,
 `seed`, `timeout`, `retries`, ...; a factory takes what it needs and ignores the rest via **options) and returns a
 policy: a callable `Request -> str`, optionally with `close()`.
 """
 from __future__ import annotations
 
+import functools
 import importlib
 import os
 import sys
+from importlib.metadata import EntryPoint, entry_points
 
 from vimagen.evaluation.policies.base import OracleHint, Policy, PolicyError, PolicyUnreachable, Request
 
-POLICIES: dict[str, str] = {
-    "oracle": "vimagen.evaluation.policies.oracle:make_policy",
-    "detector-oracle": "vimagen.evaluation.policies.detector_oracle:make_policy",
-    "openai": "vimagen.evaluation.policies.openai_chat:make_policy",
-    "litevlp": "litevlp_train.policy:make_policy",
-}
+ENTRY_POINTS = "vimagen.policies"  # the entry-point group of the policies' factories
 TAKES_NO_ARG = ("oracle", "detector-oracle")
 EXTRA_HINT = {"litevlp": "install the train extra: pip install -e '.[train]'",
               "openai": "install the openai client: pip install openai"}
 
-__all__ = ["POLICIES", "OracleHint", "Policy", "PolicyError", "Request", "check_policy", "load_policy",
-           "request_defaults", "resolve_request_options", "split_spec", "PolicyUnreachable"]
+__all__ = ["ENTRY_POINTS", "OracleHint", "Policy", "PolicyError", "Request", "check_policy", "load_policy",
+           "registered", "request_defaults", "resolve_request_options", "split_spec", "PolicyUnreachable"]
 REQUEST_DEFAULTS = {"format": "d-inbc", "image_order": "collection", "max_history": 4}
 OPTION_FLAGS = {"format": "--format", "image_order": "--image-order", "max_history": "--max-history"}
+
+
+@functools.cache
+def registered() -> dict[str, EntryPoint]:
+    """The policies the installed packages register: name -> entry point (`package.module:factory`)."""
+    return {ep.name: ep for ep in entry_points(group=ENTRY_POINTS)}
 
 
 def split_spec(spec: str) -> tuple[str, str | None]:
@@ -58,10 +67,8 @@ def check_policy(spec: str, **options) -> None:
     PolicyError."""
     name, arg = split_spec(spec)
     _no_arg(name, arg)
-    if name in POLICIES:
-        _import(POLICIES[name], name, EXTRA_HINT.get(name))
-        module = importlib.import_module(POLICIES[name].partition(":")[0])
-        check = getattr(module, "check", None)
+    if name in registered():
+        check = getattr(_factory_module(name), "check", None)
         if check is not None:
             check(arg, **options)
     else:
@@ -72,11 +79,9 @@ def request_defaults(spec: str) -> tuple[dict, str] | None:
     """What the policy says its requests should be (a checkpoint's training format), from a factory module's
     optional `request_defaults(arg)`: ({format, image_order, max_history}, a phrase naming the source) or None."""
     name, arg = split_spec(spec)
-    if name not in POLICIES:
+    if name not in registered():
         return None
-    _import(POLICIES[name], name, EXTRA_HINT.get(name))
-    module = importlib.import_module(POLICIES[name].partition(":")[0])
-    fn = getattr(module, "request_defaults", None)
+    fn = getattr(_factory_module(name), "request_defaults", None)
     return fn(arg) if fn is not None else None
 
 
@@ -98,6 +103,17 @@ def resolve_request_options(spec: str, given: dict, force: bool = False) -> tupl
     return out, note
 
 
+def _factory(name: str):
+    """The factory registered as `name` (imported now); PolicyError with the install hint when it cannot be."""
+    return _import(registered()[name].value, name, EXTRA_HINT.get(name))
+
+
+def _factory_module(name: str):
+    """The module of a registered factory, where its optional `check` and `request_defaults` live."""
+    _factory(name)
+    return importlib.import_module(registered()[name].module)
+
+
 def _no_arg(name: str, arg: str | None) -> None:
     if name in TAKES_NO_ARG and arg is not None:
         raise PolicyError(f"policy {name} takes no argument (got {name}:{arg}); write --policy {name}")
@@ -112,7 +128,10 @@ def _resolve_callable(spec: str, name: str, arg: str | None):
         if not callable(fn):
             raise PolicyError(f"policy {spec!r} is not callable")
         return fn
-    raise PolicyError(f"unknown policy {spec!r}; choose {', '.join(f'{n}' for n in POLICIES)} "
+    if not registered():
+        raise PolicyError(f"unknown policy {spec!r}: no policy is registered (the entry points of "
+                          f"{ENTRY_POINTS!r}); install vimagen (pip install -e .) or give module:callable")
+    raise PolicyError(f"unknown policy {spec!r}; choose {', '.join(registered())} "
                       "(openai:URL, litevlp:CHECKPOINT) or give module:callable")
 
 
@@ -128,9 +147,8 @@ def load_policy(spec: str, **options) -> Policy:
     """Build the policy that `spec` names. Raises PolicyError (one line) for an unknown or unloadable policy."""
     name, arg = split_spec(spec)
     _no_arg(name, arg)
-    if name in POLICIES:
-        factory = _import(POLICIES[name], name, EXTRA_HINT.get(name))
-        return factory(arg, **options)
+    if name in registered():
+        return _factory(name)(arg, **options)
     fn = _resolve_callable(spec, name, arg)
     timeout = options.get("timeout")
     if timeout is None:
