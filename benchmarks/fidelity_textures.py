@@ -29,6 +29,7 @@ from vimagen.sim import textures as tx
 from vimagen.sim.cameras import TOP
 from vimagen.sim.partitions import SEEN_BASES, SEEN_DRAGGED_SHAPES
 from vimagen.sim.world import World
+from vimagen.writers import write_bytes_atomic, write_text_atomic
 
 _REFERENCE = Path("shared") / "reference" / "vimabench-measured.json"
 # shared/ beside the checkout, or further up (a worktree may sit a level deeper), as benchmarks/fidelity.py
@@ -154,7 +155,8 @@ def write_sheets(out: Path, world: World | None = None) -> list[Path]:
     try:
         for family, names in FAMILIES.items():
             path = out / f"{family}.png"
-            cv2.imwrite(str(path), cv2.cvtColor(family_sheet(world, names), cv2.COLOR_RGB2BGR))
+            png = cv2.imencode(".png", cv2.cvtColor(family_sheet(world, names), cv2.COLOR_RGB2BGR))[1]
+            write_bytes_atomic(path, png.tobytes())
             paths.append(path)
     finally:
         if own:
@@ -261,7 +263,7 @@ def main() -> None:
                     f"{name:34s} {','.join(map(str, mean)):>13s} {n:3d} {','.join(map(str, r['vima'])):>13s} {d:6.1f}"
                 )
     if args.json:
-        args.json.write_text(json.dumps(rows, indent=1))
+        write_text_atomic(args.json, json.dumps(rows, indent=1))
     if args.sheets:
         print("sheets:", ", ".join(str(p) for p in write_sheets(args.sheets)))
 

@@ -20,9 +20,7 @@ JPEG frames stored as they are; entry times are fixed, so the same dataset gives
 
 from __future__ import annotations
 
-import os
 import pickle
-import shutil
 import zipfile
 from collections import defaultdict
 from pathlib import Path
@@ -31,8 +29,8 @@ import cv2
 import numpy as np
 import pyarrow as pa
 
-from vimagen.recorder import temp_name
 from vimagen.sim.world import FIRST_OBJECT_ID, TABLE_ID
+from vimagen.writers import atomic_dir
 
 from .episodes import ConvertError, decode_png, read_episodes, shard_paths
 from .export import image_file_bytes, write_file
@@ -166,10 +164,8 @@ def export_vima(dataset: str | Path, out: str | Path, layout: str = "zip") -> in
     if out.exists():
         raise ConvertError(f"export target {out} already exists; choose another --out or remove it")
     out = out.resolve()
-    tmp = temp_name(out)
     stats: dict[str, dict] = defaultdict(lambda: {"steps": [], "seeds": []})
-    try:
-        tmp.mkdir(parents=True)
+    with atomic_dir(out) as tmp:
         sink = _Sink(tmp, layout)
         try:
             for shard in shards:
@@ -197,8 +193,4 @@ def export_vima(dataset: str | Path, out: str | Path, layout: str = "zip") -> in
                 sink.write(f"{name}/metadata.pkl", pickle.dumps(meta))
         finally:
             sink.close()
-        os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
     return sum(len(t["steps"]) for t in stats.values())

@@ -432,9 +432,9 @@ def test_tables_in_a_log_are_full_width(ds):
 
 
 def test_plain_per_task_rates_count_from_each_tasks_first_episode(monkeypatch):
-    import vimagen.generation.progress as progress
     from rich.console import Console
 
+    import vimagen.generation.progress as progress
     from vimagen.generation.job import EpisodeDone, Job
     from vimagen.generation.manifest import Manifest
     from vimagen.recorder import GenerationConfig

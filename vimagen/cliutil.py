@@ -9,7 +9,6 @@ from __future__ import annotations
 import errno
 import functools
 import os
-import re
 import signal
 import threading
 from pathlib import Path
@@ -18,10 +17,11 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
+from vimagen.writers import meant
+
 console = Console(highlight=False)
 err_console = Console(stderr=True, highlight=False)
 SEED_MAX = 2 ** 63 - 1  # seeds are stored as int64
-_TEMP = re.compile(r"(^|/)\.([^/]+?)\.tmp-\d+$")  # recorder.temp_name and the exports' temporary directories
 LOG_WIDTH = 400  # columns of tables and lines when stdout is a log file or a pipe, not a terminal
 
 
@@ -57,7 +57,7 @@ def os_error_line(err: OSError, fix: str = "choose another --out", resumable: bo
     """One line naming what could not be written (or read), why, and what to do."""
     from vimagen.cache import cache_root
 
-    path = _TEMP.sub(r"\1\2", str(err.filename)) if err.filename else ""  # the file meant, not its temporary
+    path = meant(str(err.filename)) if err.filename else ""
     if err.filename2:
         path = f"{path} -> {err.filename2}"
     if path and Path(str(err.filename)).resolve().is_relative_to(cache_root().resolve()):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from datasets import ClassLabel, Features, Image, List, Value
 from vimagen import GENERATOR_VERSION
 from vimagen.records import Action, Episode, ObjectInfo, Observation, Pose, PromptAsset
 from vimagen.sim.effectors import END_EFFECTORS
-from vimagen.writers import temp_name, write_json_atomic, write_text_atomic  # noqa: F401  (re-exported)
+from vimagen.writers import atomic_path, temp_name, write_json_atomic, write_text_atomic  # noqa: F401  (re-exported)
 
 # No PNG row filter: the frames are flat-shaded renders, which deflate compresses better unfiltered, and libpng's
 # adaptive choice among its five filters was most of the encoding time (issue 17: about 2x faster, 17 % smaller).
@@ -125,6 +126,7 @@ class ParquetShardWriter:
 
     def __init__(self, path: str | os.PathLike, schema: pa.Schema, rows_per_group: int):
         self.path = Path(path)
+        self._place = atomic_path(self.path, fsync=True)  # yields temp_name(path); renames it when the block ends
         self.tmp = temp_name(self.path)
         self.schema = schema
         self.rows_per_group = rows_per_group
@@ -133,11 +135,11 @@ class ParquetShardWriter:
         self.count = 0
 
     def __enter__(self):
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = self._place.__enter__()
         try:
             self._writer = pq.ParquetWriter(self.tmp, self.schema, compression="zstd")
         except BaseException:  # a SIGTERM (or Ctrl-C) after the file was opened: `with` would not call __exit__
-            self.tmp.unlink(missing_ok=True)  # the half-built writer closes onto the unlinked file when collected
+            self._place.__exit__(*sys.exc_info())  # removes it; the half-built writer closes onto the unlinked file
             raise
         return self
 
@@ -157,12 +159,10 @@ class ParquetShardWriter:
             if exc_type is None:
                 self._flush()
             self._writer.close()
-            if exc_type is None:
-                with open(self.tmp, "rb") as f:
-                    os.fsync(f.fileno())
-                os.replace(self.tmp, self.path)
-        finally:
-            self.tmp.unlink(missing_ok=True)  # one call: no window between a test and the removal
+        except BaseException:
+            self._place.__exit__(*sys.exc_info())  # the temporary is removed; the error goes on
+            raise
+        self._place.__exit__(exc_type, exc, tb)  # fsync and rename when the block ended without error
 
 
 class ShardWriter(ParquetShardWriter):

@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 
 from vimagen.dataset import image
-from vimagen.recorder import temp_name
 from vimagen.records import quaternion_yaw
 from vimagen.sim.cameras import CAMERAS
 from vimagen.sim.effectors import END_EFFECTORS, SPATULA
+from vimagen.writers import write_bytes_atomic
 
 _PAD = 6
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -134,12 +134,7 @@ def write_image(path: str | Path, rgb: np.ndarray) -> None:
     ok, buf = cv2.imencode(suffix, rgb[:, :, ::-1], params)
     if not ok:
         raise ValueError(f"cannot encode the contact sheet as {suffix}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_name(path)
     try:
-        tmp.write_bytes(buf.tobytes())
-        tmp.replace(path)
+        write_bytes_atomic(path, buf.tobytes())
     except OSError as err:  # name the file asked for, not the temporary
         raise OSError(err.errno, err.strerror, str(path)) from None
-    finally:
-        tmp.unlink(missing_ok=True)

@@ -16,14 +16,29 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-TEMP_GLOB = ".*.tmp-*"  # what a killed writer leaves behind (see temp_name)
 TEMP_NAME = re.compile(r"\.(?P<name>.+)\.tmp-(?P<pid>\d+)")  # temp_name's names; `name` is the target's
+
+
+def temp_glob(name: str = "*", pid: int | str = "*") -> str:
+    """The glob of temp_name's names: every target's, `name`'s or one process's (what a killed writer left)."""
+    return f".{name}.tmp-{pid}"
+
+
+TEMP_GLOB = temp_glob()  # what a killed writer leaves behind (see temp_name)
 
 
 def temp_name(path: str | os.PathLike) -> Path:
     """Where `path` is written before it is renamed into place (hidden, unique per process)."""
     path = Path(path)
-    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    return path.with_name(temp_glob(path.name, os.getpid()))
+
+
+def meant(path: str) -> str:
+    """The path a temporary stands for (`dir/.name.tmp-<pid>` -> `dir/name`); any other path as it is. What an
+    error message names: the file the user asked for, not its temporary."""
+    head, sep, name = str(path).rpartition("/")
+    temp = TEMP_NAME.fullmatch(name)
+    return head + sep + temp["name"] if temp else str(path)
 
 
 @contextmanager
@@ -43,8 +58,9 @@ def atomic_path(path: str | os.PathLike, *, fsync: bool = False) -> Iterator[Pat
         tmp.unlink(missing_ok=True)  # one call: no window between a test and the removal
 
 
-def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
-    with atomic_path(path) as tmp:
+def write_bytes_atomic(path: str | os.PathLike, data: bytes, *, fsync: bool = False) -> None:
+    """Write `data` to `path`; with `fsync`, on the disk before the rename (a shard that came over the network)."""
+    with atomic_path(path, fsync=fsync) as tmp:
         tmp.write_bytes(data)
 
 

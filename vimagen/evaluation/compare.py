@@ -13,6 +13,7 @@ from pathlib import Path
 
 from vimagen.evaluation.run import EvalError
 from vimagen.evaluation.summary import wilson
+from vimagen.writers import atomic_path, write_text_atomic
 
 
 @dataclass(frozen=True)
@@ -114,9 +115,8 @@ def plot(curves: list[Curve], out: Path) -> list[Path]:
     written = []
     for suffix in (".png", ".svg"):
         target = out.with_suffix(suffix)
-        tmp = target.with_name(f".{target.name}.tmp")
-        fig.savefig(tmp, format=suffix[1:])
-        tmp.replace(target)
+        with atomic_path(target) as tmp:
+            fig.savefig(tmp, format=suffix[1:])
         written.append(target)
     plt.close(fig)
     return written
@@ -139,7 +139,5 @@ def compare(directories: list[str | Path], out: str | Path) -> tuple[str, list[P
     table = markdown(curves)
     paths = plot(curves, out)
     md = out.with_suffix(".md")
-    tmp = md.with_name(f".{md.name}.tmp")
-    tmp.write_text(table)
-    tmp.replace(md)
+    write_text_atomic(md, table)
     return table, [*paths, md]

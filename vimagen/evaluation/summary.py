@@ -14,8 +14,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from vimagen.evaluation.loop import is_policy_error
-from vimagen.recorder import write_json_atomic
 from vimagen.sim.partitions import PARTITION_TASKS, PARTITIONS
+from vimagen.writers import write_json_atomic, write_text_atomic
 
 Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile
 
@@ -198,7 +198,4 @@ def table(summary: Summary):
 
 def write_summary(out: Path, summary: Summary) -> None:
     write_json_atomic(Path(out) / "summary.json", summary.to_dict())
-    path = Path(out) / "summary.md"
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(markdown(summary))
-    tmp.replace(path)
+    write_text_atomic(Path(out) / "summary.md", markdown(summary))

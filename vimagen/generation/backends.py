@@ -24,11 +24,11 @@ from typing import Any, Iterator
 
 from vimagen.generation import workers
 from vimagen.generation.generate import iter_unit
-from vimagen.generation.job import EpisodeDone, GenerationError, UnitResult, WorkUnit
+from vimagen.generation.job import GenerationError, UnitResult, WorkUnit
 from vimagen.generation.workers import WorkerFailed
 from vimagen.recorder import GenerationConfig
-from vimagen.writers import temp_name
 from vimagen.sim.world import World
+from vimagen.writers import temp_glob, write_bytes_atomic
 
 BACKENDS = ("local", "ray")
 
@@ -109,7 +109,7 @@ class LocalBackend:
             # A worker stopped in the instant between creating its temporary shard and guarding it (or killed
             # after the grace period) leaves that file: it was ours, and nobody writes it any more.
             for proc in procs:
-                for tmp in Path(out_dir).glob(f".*.tmp-{proc.pid}"):
+                for tmp in Path(out_dir).glob(temp_glob(pid=proc.pid)):
                     tmp.unlink(missing_ok=True)
             for q in (todo, events):
                 q.cancel_join_thread()
@@ -224,7 +224,7 @@ class RayBackend:
                 for event in events:
                     if isinstance(event, TaskDone):
                         result, data = event.value
-                        write_bytes_atomic(Path(out_dir) / event.item.shard_name, data)
+                        write_bytes_atomic(Path(out_dir) / event.item.shard_name, data, fsync=True)
                         yield result
                     else:
                         yield event
@@ -243,18 +243,6 @@ def _ray_unit(unit: WorkUnit, config: GenerationConfig) -> Iterator:
     with tempfile.TemporaryDirectory(prefix="vimagen-ray-") as tmp:
         result = yield from iter_unit(unit, Path(tmp), config, _RAY_WORLD)
         return result, (Path(tmp) / unit.shard_name).read_bytes()
-
-
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    tmp = temp_name(path)
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 RAY_CONNECT_SECONDS = 25.0

@@ -14,7 +14,7 @@ from vimagen.generation.generate import finish, shard_intact
 from vimagen.generation.job import Job
 from vimagen.generation.lock import locked
 from vimagen.generation.manifest import Manifest, differences, load_manifest
-from vimagen.recorder import temp_name
+from vimagen.writers import atomic_path
 
 
 def merge(out_dir: Path, inputs: list[Path]) -> Manifest:
@@ -74,12 +74,8 @@ def merge(out_dir: Path, inputs: list[Path]) -> Manifest:
 
 def _place(src: Path, dst: Path) -> None:
     """Hard-link (same file system) or copy `src` to `dst`, atomically."""
-    tmp = temp_name(dst)
-    try:
+    with atomic_path(dst) as tmp:
         try:
             os.link(src, tmp)
         except OSError:
             shutil.copyfile(src, tmp)
-        os.replace(tmp, dst)
-    finally:
-        tmp.unlink(missing_ok=True)

@@ -33,8 +33,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import tempfile
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -44,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from vimagen.cache import asset_dir
+from vimagen.writers import atomic_path
 
 ASSET_VERSION = 4
 
@@ -960,14 +959,8 @@ def _slug(name: str) -> str:
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="ascii", newline="\n") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp makes files private; the cache is shared by every worker
-        os.replace(tmp, path)  # atomic: readers see the complete file or none
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    with atomic_path(path) as tmp:  # the cache is shared by every worker: readers see the complete file or none
+        tmp.write_text(text, encoding="ascii", newline="\n")
 
 
 def write_shape(name: str, folder: Path) -> ShapeAsset:

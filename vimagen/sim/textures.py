@@ -22,9 +22,7 @@ keeps its white, as VIMA's dark swirl images do.
 
 from __future__ import annotations
 
-import os
 import struct
-import tempfile
 import zlib
 from functools import cache
 from itertools import combinations
@@ -34,6 +32,7 @@ import cv2
 import numpy as np
 
 from vimagen.cache import asset_dir
+from vimagen.writers import write_bytes_atomic
 
 TEXTURE_VERSION = 5  # 4: one-colour textures are stored as a small tile; 5: as TGA files (see texture_path)
 SIZE = 256  # texels per side of a tile
@@ -548,15 +547,7 @@ def texture_path(name: str) -> Path:
         # One colour (the plain colours and their dark variants): TinyRenderer samples that colour from a tile of
         # any size, so the frames are the same bytes, and a 4-texel tile loads for nothing.
         img = np.ascontiguousarray(img[:UNIFORM_TILE, :UNIFORM_TILE])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(tga_bytes(img))
-        os.replace(tmp, path)  # atomic: readers see the complete file or none
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_bytes_atomic(path, tga_bytes(img))  # the cache is shared by every worker: complete or absent
     return path
 
 
@@ -595,5 +586,6 @@ if __name__ == "__main__":  # python -m vimagen.sim.textures [out.png]: write a 
 
     out = sys.argv[1] if len(sys.argv) > 1 else "textures_sheet.png"
     extra = tuple(dark_name(n) for n in ("red", "blue and purple stripe", "green and blue polka dot", "purple swirl"))
-    cv2.imwrite(out, cv2.cvtColor(contact_sheet(TEXTURES + extra), cv2.COLOR_RGB2BGR))
+    png = cv2.imencode(".png", cv2.cvtColor(contact_sheet(TEXTURES + extra), cv2.COLOR_RGB2BGR))[1]
+    write_bytes_atomic(out, png.tobytes())
     print(out)
