@@ -23,7 +23,6 @@ to the forked pool.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -31,6 +30,9 @@ import tempfile
 import time
 from collections import Counter
 from pathlib import Path
+
+from converters.formats import D_INBC
+from converters.meta import ConversionMeta
 
 TARGET_EPISODES = 8000
 
@@ -110,7 +112,7 @@ def convert_once(dataset: Path, args, start_method: str | None = None) -> tuple[
             start_method=start_method,
         )
     )
-    return out, json.loads((out / "meta.json").read_text()), seconds, peak
+    return out, ConversionMeta.read(out), seconds, peak
 
 
 def start_methods(dataset: Path, args) -> None:
@@ -127,7 +129,7 @@ def start_methods(dataset: Path, args) -> None:
             times[method].append(seconds)
             shutil.rmtree(out.parent, ignore_errors=True)
     fork = statistics.median(times["fork"])
-    print(f"{meta['episodes']} episodes, format {args.format}, {args.workers} workers, median of {args.repeats} "
+    print(f"{meta.get('episodes')} episodes, format {args.format}, {args.workers} workers, median of {args.repeats} "
           "runs each (start-up included):")
     for method in methods:
         median = statistics.median(times[method])
@@ -140,12 +142,12 @@ def speed(dataset: Path, args) -> Path:
     the fixed start-up (imports, process pool), from which the time for 8,000 episodes is extrapolated."""
     out, meta, seconds, peak = convert_once(dataset, args)
     _, meta1, seconds1, _ = convert_once(min(dataset.glob("*.parquet")), args)
-    episodes, episodes1 = meta["episodes"], meta1["episodes"]
+    episodes, episodes1 = meta.get("episodes"), meta1.get("episodes")
     per_episode = max(seconds - seconds1, 0.0) / max(episodes - episodes1, 1)
     scaled = seconds1 + per_episode * (TARGET_EPISODES - episodes1)
     print(f"format {args.format}, {args.workers} workers, {os.cpu_count()} cores")
     print(
-        f"  {episodes} episodes -> {meta['samples']} samples in {seconds:.2f} s (start-up included); "
+        f"  {episodes} episodes -> {meta.get('samples')} samples in {seconds:.2f} s (start-up included); "
         f"one shard of {episodes1} episodes: {seconds1:.2f} s"
     )
     print(
@@ -205,7 +207,7 @@ def main() -> None:
     ap.add_argument("--dataset", help="an episode dataset (default: generate --n episodes)")
     ap.add_argument("--n", type=int, default=400, help="episodes to generate when no --dataset is given")
     ap.add_argument("--cache", default="data", help="where generated benchmark datasets are kept")
-    ap.add_argument("--format", default="d-inbc")
+    ap.add_argument("--format", default=D_INBC)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--roundtrip", action="store_true", help="also replay parsed answers (d-inbc)")
     ap.add_argument("--start-methods", action="store_true",
@@ -218,8 +220,8 @@ def main() -> None:
         return
     converted = speed(dataset, args)
     if args.roundtrip:
-        if args.format != "d-inbc":
-            converted = speed(dataset, argparse.Namespace(**{**vars(args), "format": "d-inbc"}))
+        if args.format != D_INBC:
+            converted = speed(dataset, argparse.Namespace(**{**vars(args), "format": D_INBC}))
         roundtrip(dataset, converted)
 
 

@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from generate import DEFAULT_UNIT, render_unit
 
+from converters.formats import D_INBC
 from detectors import parse_noise
 from vimagen.evaluation.loop import EvalOptions, evaluate_episode
 from vimagen.evaluation.policies import load_policy
@@ -36,7 +37,7 @@ def main() -> None:
     ap.add_argument("--policy", default="oracle")
     ap.add_argument("--partitions", default="L1,L4")
     ap.add_argument("--episodes", type=int, default=4)
-    ap.add_argument("--format", default="d-inbc")
+    ap.add_argument("--format", default=D_INBC)
     ap.add_argument("--noise", default="")
     ap.add_argument("--record", default="policy", choices=("policy", "full"),
                     help="what each episode's record holds (vimagen eval --record)")

@@ -103,10 +103,7 @@ def convert(
         pool_context(start=True)
     from vimagen.cliutil import UsageError, check_apart, check_out_path, check_seed, check_workers, console
 
-    from .card import write_card
-    from .convert import ConvertOptions, convert_dataset, write_meta
     from .episodes import ConvertError
-    from .export import export_conversion
 
     t0 = time.perf_counter()
     try:  # every option is checked before anything is written
@@ -115,16 +112,46 @@ def convert(
         workers = check_workers(workers)
         check_out_path(out)
         check_apart(out, [dataset])
-        options = ConvertOptions(format, answer, image_order, max_history, mix, seed, noise, noise_on,
-                                 retry_samples or None)
-        options.resolved()
+        options = _options(format, answer, image_order, max_history, mix, seed, noise, noise_on, retry_samples)
     except (ConvertError, UsageError) as err:
         _fail(str(err))
+    meta = _convert(dataset, out, options, workers, allow_partial, t0)
+    sets = ", ".join(f"{k} {v}" for k, v in meta["sets"].items())
+    console.print(
+        f"wrote {meta['samples']} samples ({sets}) from {meta['episodes']} episodes to {out} in "
+        f"{time.perf_counter() - t0:.1f} s"
+    )
+    _export_into(out, targets)
+
+
+def _options(format: str, answer: str, image_order: str | None, max_history: int | None, mix: bool, seed: int,
+             noise: str | None, noise_on: str | None, retry_samples: bool):
+    """The conversion's options, checked, the noise parsed once here. Raises ConvertError."""
+    from detectors import NoiseError, parse_noise
+
+    from .convert import ConvertOptions
+    from .episodes import ConvertError
+
+    try:
+        spec = parse_noise(noise, noise_on) if noise or noise_on else None
+    except NoiseError as err:
+        raise ConvertError(str(err)) from None
+    options = ConvertOptions(format, answer, image_order, max_history, mix, seed, spec, retry_samples or None)
+    options.resolved()
+    return options
+
+
+def _convert(dataset: Path, out: Path, options, workers: int, allow_partial: bool, t0: float) -> dict:
+    """Convert (or finish) the conversion, a plain line every few seconds; write its meta.json and card."""
+    from vimagen.cliutil import console
+    from vimagen.generation.progress import PLAIN_SECONDS
+
+    from .card import write_card
+    from .convert import convert_dataset, write_meta
+
     done = {"shards": 0, "samples": 0, "printed": time.perf_counter()}
 
     def progress(name: str, counts: dict) -> None:  # a line every few seconds: logs see the run move
-        from vimagen.generation.progress import PLAIN_SECONDS
-
         done["shards"] += 1
         done["samples"] += sum(counts.values())
         now = time.perf_counter()
@@ -140,11 +167,16 @@ def convert(
     meta["command"] = " ".join(shlex.quote(a) for a in ["vimagen", *sys.argv[1:]])
     write_meta(out / "meta.json", meta)
     write_card(out, meta)
-    sets = ", ".join(f"{k} {v}" for k, v in meta["sets"].items())
-    console.print(
-        f"wrote {meta['samples']} samples ({sets}) from {meta['episodes']} episodes to {out} in "
-        f"{time.perf_counter() - t0:.1f} s"
-    )
+    return meta
+
+
+def _export_into(out: Path, targets: list[str]) -> None:
+    """`--export`: each export into the conversion, unless one is there (exports are complete or absent)."""
+    from vimagen.cliutil import console
+
+    from .episodes import ConvertError
+    from .export import export_conversion
+
     for target in targets:
         dest = out / target
         if dest.exists():

@@ -10,7 +10,6 @@ keeps only what is intact and current. The source must be a complete generation 
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import time
@@ -23,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from detectors import ExactDetector, NoiseError, parse_noise
+from detectors import ExactDetector, NoiseSpec
 from vimagen import GENERATOR_VERSION
 from vimagen.dataset import Source, open_source
 from vimagen.generation.job import row_config
@@ -34,16 +33,17 @@ from vimagen.writers import TEMP_NAME, write_json_atomic
 
 from .auxiliary import AUX_SETS, aux_samples
 from .episodes import ConvertError, DatasetError, check_actions, open_shard, read_episodes, shard_paths
+from .formats import ANSWER_MODES, D_INBC, IMAGE_ORDERS, INBC, LITEVLP_M, LITEVLP_S, MAIN_FORMATS
+from .meta import KIND, ConversionMeta, read_json  # noqa: F401  (KIND re-exported)
 from .perception import Perception
 from .pool import pool_context, worker_init
 from .retries import RETRY_FORMATS, retry_samples
-from .samples import ANSWER_MODES, IMAGE_ORDERS, MAIN_FORMATS, Describer, main_samples
+from .samples import Describer, main_samples
 from .writer import SampleShardWriter
 
 FORMATS = MAIN_FORMATS + tuple(AUX_SETS)
-KIND = "conversations"
 DEFAULT_MAX_HISTORY = 4
-MIX_MAIN = "d-inbc"  # the main set that --mix adds, as in LLaRA's D-inBC + Aux runs
+MIX_MAIN = D_INBC  # the main set that --mix adds, as in LLaRA's D-inBC + Aux runs
 EXPORT_DIRS = ("llara", "internvl")  # what `convert --export` writes into the conversion
 
 
@@ -59,9 +59,9 @@ class ConvertOptions:
         mix: aux sets only: add the D-inBC samples and keep, per input shard, at most as many samples of each
             auxiliary set as there are D-inBC samples (LLaRA's 1:1 mix).
         seed: seeds the auxiliary questions' template draws and the mix's choice.
-        noise: main sets only: detector noise of the descriptions, e.g. "loc=0.5,drop=0.1" (detectors.noise);
-            draws seeded per (episode, image), so a noisy set is the same on every run.
-        noise_on: which descriptions the noise degrades: "prompt", "observations" or both (comma list).
+        noise: main sets only: detector noise of the descriptions and which descriptions it degrades (`on`),
+            parsed from the command line's "loc=0.5,drop=0.1" (detectors.parse_noise); draws seeded per
+            (episode, image), so a noisy set is the same on every run. Text only in meta.json (`to_dict`).
         retries: d-inbc, inbc, litevlp-s only: add one retry sample per suction action (converters.retries), in
             the set "<format>-retry". None when off, so conversions made before it resume.
     """
@@ -72,8 +72,7 @@ class ConvertOptions:
     max_history: int | None = None
     mix: bool = False
     seed: int = 0
-    noise: str | None = None
-    noise_on: str | None = None
+    noise: NoiseSpec | None = None
     retries: bool | None = None
 
     def resolved(self) -> ConvertOptions:
@@ -85,7 +84,7 @@ class ConvertOptions:
                 f"unknown answer mode {self.answer!r}; choose one of {', '.join(ANSWER_MODES)}"
             )
         image_order, max_history = self.image_order, self.max_history
-        if self.format == "litevlp-m":
+        if self.format == LITEVLP_M:
             image_order = image_order or "collection"
             if image_order not in IMAGE_ORDERS:
                 raise ConvertError(
@@ -100,34 +99,37 @@ class ConvertOptions:
             raise ConvertError("--mix applies to the auxiliary formats (aux-b, aux-d) only")
         if self.format in AUX_SETS and self.answer != "multi" and not self.mix:
             raise ConvertError("--answer applies to the main formats (and to --mix) only")
-        noise, noise_on = None, None
-        if self.noise or self.noise_on:
+        noise = self.noise
+        if noise is not None:
             if self.format not in MAIN_FORMATS:
                 raise ConvertError("--noise and --noise-on apply to the main formats (d-inbc, inbc, litevlp-s, "
                                    "litevlp-m) only")
-            try:
-                spec = parse_noise(self.noise, self.noise_on)
-            except NoiseError as err:
-                raise ConvertError(str(err)) from None
-            noise, noise_on = spec.text() or None, ",".join(spec.on) if spec.active else None
+            # No level: no noise. Levels that are all 0 keep their text, and `on` only matters when active.
+            noise = None if not noise.levels else noise if noise.active else NoiseSpec(noise.levels)
         if self.retries and self.format not in RETRY_FORMATS:
             raise ConvertError(f"--retry-samples applies to {', '.join(RETRY_FORMATS)} only (a request of "
                                f"{self.format} is not one image)")
         return ConvertOptions(self.format, self.answer, image_order, max_history, self.mix, self.seed, noise,
-                              noise_on, True if self.retries else None)
+                              True if self.retries else None)
 
     def perception(self) -> Perception:
         """The detector of every description: exact boxes, with the options' noise."""
-        return Perception(ExactDetector(), parse_noise(self.noise, self.noise_on))
+        return Perception(ExactDetector(), self.noise or NoiseSpec())
 
     def to_dict(self) -> dict:
-        return {k: v for k, v in asdict(self).items() if v is not None}
+        """The options as meta.json holds them: the noise as its option text (`noise`, and `noise_on` when active)."""
+        d = {k: v for k, v in asdict(self).items() if v is not None and k != "noise"}
+        if self.noise is not None:
+            d["noise"] = self.noise.text()
+            if self.noise.active:
+                d["noise_on"] = ",".join(self.noise.on)
+        return d
 
 
 def _reads(options: ConvertOptions) -> dict:
     """Which optional columns the format needs."""
-    if options.format in ("inbc", "d-inbc", "litevlp-s"):  # retry samples read the frames' segmentation
-        return {"asset_segm": options.format != "inbc", "frame_segm": bool(options.retries)}
+    if options.format in (INBC, D_INBC, LITEVLP_S):  # retry samples read the frames' segmentation
+        return {"asset_segm": options.format != INBC, "frame_segm": bool(options.retries)}
     return {"asset_segm": True, "asset_rgb": True, "frame_segm": True}
 
 
@@ -191,18 +193,6 @@ def _convert_unit(args) -> tuple[str, dict[str, int]]:
     return shard.name, convert_shard(shard, out, options)
 
 
-def read_meta(path: Path) -> dict | None:
-    try:
-        meta = json.loads(path.read_text())
-    except FileNotFoundError:
-        return None
-    except (ValueError, UnicodeDecodeError):
-        raise ConvertError(f"{path} is not valid JSON; remove the directory and convert again") from None
-    if not isinstance(meta, dict):
-        raise ConvertError(f"{path} is not a JSON object; remove the directory and convert again")
-    return meta
-
-
 def write_meta(path: Path, meta: dict) -> None:
     """meta.json, atomically, and only if it changes (a finished conversion is left untouched)."""
     write_json_atomic(path, meta)
@@ -214,7 +204,7 @@ def source_info(source: Source) -> dict:
         config = row_config(source.manifest.job)
     else:  # a shard file, or a directory without a manifest (--allow-partial): its meta.json may say
         try:
-            meta = read_meta(source.path / "meta.json") if source.path.is_dir() else None
+            meta = read_json(source.path / "meta.json") if source.path.is_dir() else None
         except ConvertError:
             meta = None
         config = (meta or {}).get("config")
@@ -245,24 +235,23 @@ def remove_temporaries(out: Path) -> list[str]:
 def prepare_output(out: Path, options: ConvertOptions, source: dict) -> dict:
     """Check `out` (absent, empty, or a conversion with the same options of the same source dataset) and return
     its meta; refusals say what differs. Call with the output's lock held."""
-    meta_path = out / "meta.json"
     entries = list(out.iterdir())
     if entries and all(TEMP_NAME.fullmatch(p.name) and is_ours(p.name) for p in entries):
         remove_temporaries(out)  # a run killed before its first meta.json
         entries = []
     if entries:
-        meta = read_meta(meta_path)
-        if meta is None or meta.get("kind") != KIND:
+        meta = ConversionMeta.read(out)
+        if meta is None:
             raise ConvertError(
                 f"output {out} already exists and is not a conversion; choose another --out or remove it"
             )
-        why = differences(meta.get("options") or {}, options.to_dict())
+        why = differences(meta.options, options.to_dict())
         if why:
             raise ConvertError(
                 f"output {out} holds a conversion with other options ({'; '.join(why)}); choose another --out "
                 f"or remove it"
             )
-        old = meta.get("source") or {}
+        old = meta.source
         if old.get("path") != source["path"]:
             raise ConvertError(
                 f"output {out} holds a conversion of another dataset ({old.get('path')}, not {source['path']}); "
@@ -275,7 +264,7 @@ def prepare_output(out: Path, options: ConvertOptions, source: dict) -> dict:
                 f"({'; '.join(why)}); choose another --out or remove it"
             )
         remove_temporaries(out)
-        return meta
+        return meta.data
     return {
         "kind": KIND,
         "format": options.format,

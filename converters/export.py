@@ -28,10 +28,11 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from vimagen.recorder import file_sha256, temp_name
+from vimagen.recorder import file_sha256
+from vimagen.writers import TEMP_NAME, atomic_dir, temp_glob
 
-from .convert import KIND, read_meta
 from .episodes import ConvertError
+from .meta import KIND, ConversionMeta
 
 JPEG_QUALITY = 75  # PIL's default, with which VIMA saved its frames
 EXPORTS = ("llara", "internvl")
@@ -54,17 +55,17 @@ def image_file_bytes(png: bytes, name: str) -> bytes:
     return buf.tobytes()
 
 
-def conversion_shards(conv: Path) -> tuple[dict, list[Path]]:
+def conversion_shards(conv: Path) -> tuple[ConversionMeta, list[Path]]:
     """meta and shards of a complete conversion directory. Raises ConvertError."""
-    meta = read_meta(conv / "meta.json") if conv.is_dir() else None
-    if meta is None or meta.get("kind") != KIND:
+    meta = ConversionMeta.read(conv) if conv.is_dir() else None
+    if meta is None:
         raise ConvertError(
             f"{conv} is not a conversion (no meta.json with kind {KIND!r}); run `vimagen convert`"
         )
-    if not meta.get("complete") or not isinstance(meta.get("shards"), list) or "format" not in meta:
+    if not meta.complete or meta.shards is None or meta.format is None:
         raise ConvertError(f"conversion {conv} is incomplete; run the same `vimagen convert` command again")
-    shards = [conv / name for name in meta["shards"]]
-    outputs = meta.get("outputs") if isinstance(meta.get("outputs"), dict) else {}
+    shards = [conv / name for name in meta.shards]
+    outputs = meta.outputs or {}
     for shard in shards:
         if not shard.is_file():
             raise ConvertError(
@@ -84,9 +85,9 @@ def conversion_shards(conv: Path) -> tuple[dict, list[Path]]:
 def remove_stale_temporaries(out: Path) -> None:
     """Remove the temporary directories `.<out>.tmp-<pid>` that killed exports to `out` left (their process is
     gone), so a failed export leaves nothing behind once it is run again."""
-    for path in out.parent.glob(f".{out.name}.tmp-*"):
-        pid = path.name.rsplit("-", 1)[1]
-        if not pid.isdigit() or _alive(int(pid)):
+    for path in out.parent.glob(temp_glob(out.name)):
+        temp = TEMP_NAME.fullmatch(path.name)
+        if temp is None or _alive(int(temp["pid"])):
             continue
         if path.is_dir() and not path.is_symlink():
             shutil.rmtree(path)
@@ -140,14 +141,12 @@ def export_conversion(conv: str | Path, out: str | Path, target: str, relative: 
     out = out.resolve()
     if out.parent.is_dir():
         remove_stale_temporaries(out)
-    tmp = temp_name(out)
-    name = f"vimagen_{meta['format']}"
-    images_dir = tmp if target == "llara" else tmp / "images"
-    written: set[str] = set()
+    name = f"vimagen_{meta.format}"
     n = 0
-    try:
-        tmp.mkdir(parents=True)
-        listing = tmp / (f"{meta['format']}.json" if target == "llara" else f"{name}.jsonl")
+    with atomic_dir(out) as tmp:
+        images_dir = tmp if target == "llara" else tmp / "images"
+        written: set[str] = set()
+        listing = tmp / (f"{meta.format}.json" if target == "llara" else f"{name}.jsonl")
         with open(listing, "w") as f:
             if target == "llara":
                 f.write("[\n")
@@ -186,8 +185,4 @@ def export_conversion(conv: str | Path, out: str | Path, target: str, relative: 
                 }
             }
             (tmp / "internvl_meta.json").write_text(json.dumps(internvl_meta, indent=2) + "\n")
-        os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
     return n

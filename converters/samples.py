@@ -18,13 +18,11 @@ from detectors import Detector
 
 from .actions import anonymise, episode_action_texts
 from .episodes import AssetRecord, EpisodeRecord
+from .formats import ANSWER_MODES, IMAGE_ORDERS, INBC, LITEVLP_M, MAIN_FORMATS  # noqa: F401  (re-exported)
 from .perception import Perception
 from .scenes import Detections, Located, locate, scene_text
 from .templates import ACTION_FORMAT, HISTORY_PREFIX
 
-MAIN_FORMATS = ("d-inbc", "inbc", "litevlp-s", "litevlp-m")
-IMAGE_ORDERS = ("collection", "interleaved")
-ANSWER_MODES = ("multi", "single")
 LITEVLP_OBSERVATION = "\nObservation before step {step}: "
 LITEVLP_CURRENT = "\nCurrent observation: "
 
@@ -161,8 +159,8 @@ def step_request(
     converters.retries)."""
     action_format = ACTION_FORMAT[ep.end_effector]
     detections = describer.detections(step) if with_detections else None
-    if fmt != "litevlp-m":
-        prompt = rewrite_prompt(ep, None if fmt == "inbc" else describer)
+    if fmt != LITEVLP_M:
+        prompt = rewrite_prompt(ep, None if fmt == INBC else describer)
         head = "<image0>\n<task>" + prompt + "</task>\n" + action_format
         done = history_text(acts, step) if history is None else history_text(history, len(history))
         return StepRequest([frame_image(ep, step, "current")], head + done, detections)

@@ -7,6 +7,7 @@ import hashlib
 import json
 import re
 from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -18,12 +19,13 @@ from vimagen.generation.lock import is_busy
 from vimagen.recorder import file_sha256
 from vimagen.writers import TEMP_NAME
 
-from .convert import EXPORT_DIRS, KIND, is_ours, read_meta
+from .convert import EXPORT_DIRS, is_ours
 from .episodes import ConvertError
 from .export import internvl_conversations
+from .formats import MAIN_FORMATS
 from .geometry import HEIGHT, WIDTH
+from .meta import KIND, ConversionMeta
 from .parse import AnswerError, parse_answer
-from .samples import MAIN_FORMATS
 from .writer import SCHEMA
 
 ACTION_SETS = set(MAIN_FORMATS) | {"act_pred"}
@@ -113,16 +115,72 @@ def validate_converted(path: str | Path) -> list[str]:
     then a count of the rest."""
     path = Path(path)
     try:
-        meta = read_meta(path / "meta.json")
+        meta = ConversionMeta.read(path)
     except ConvertError as err:
         return [str(err)]
-    if meta is None or meta.get("kind") != KIND:
+    if meta is None:
         return [f"{path} has no meta.json with kind {KIND!r}"]
-    if (path / "manifest.json").exists() and "options" not in meta:
+    if (path / "manifest.json").exists() and "options" not in meta.data:
         return [
             "meta.json: kind 'conversations' was edited: the directory holds a generated dataset (manifest.json, "
             "no conversion options); restore \"kind\": \"episodes\""
         ]
+    problems = _check_directory(path, meta)
+    names = meta.shards
+    if names is None:
+        problems.append("meta.json lists no shards (its \"shards\" entry is missing or edited)")
+        names = sorted(p.name for p in path.glob("*.parquet"))
+    problems += [
+        f"{p.name}: not one of the conversion's shards (meta.json lists {len(names)}); remove it: `datasets` "
+        f"would load it as samples"
+        for p in sorted(path.glob("*.parquet"))
+        if p.name not in names
+    ]
+    if meta.outputs_edited:
+        problems.append("meta.json: its \"outputs\" record is not a mapping (edited)")
+    found = _Found({target: [] for target in EXPORT_DIRS if (path / target).is_dir()})
+    for name in names:
+        found.listed = len(problems)
+        problems += _check_shard(path / name, meta, found)
+    if meta.complete:
+        for key, value in found.counts().items():
+            if meta.get(key) != value:
+                problems.append(f"meta.json counts {key} {meta.get(key)}, the shards hold {value}")
+        problems += _check_exports(path, meta, found.ids, found.exported)
+    if found.extra:
+        problems.append(f"... and {found.extra} more problems")
+    return problems
+
+
+@dataclass
+class _Found:
+    """What the shards hold, gathered as validate_converted reads them; `listed`: the problems listed before the
+    shard being read (the list stops at MAX_PROBLEMS, `extra` counts the rest)."""
+
+    exported: dict[str, list]  # per export inside the conversion, what it must list for each sample
+    ids: list[str] = field(default_factory=list)
+    sets: Counter = field(default_factory=Counter)
+    tasks: Counter = field(default_factory=Counter)
+    episodes: set[str] = field(default_factory=set)
+    listed: int = 0
+    extra: int = 0
+
+    def add(self, row: dict) -> None:
+        self.ids.append(row["id"])
+        for target, digests in self.exported.items():
+            digests.append(_entry_digest(target, row))
+        self.sets[row["set"]] += 1
+        self.tasks[row["task"]] += 1
+        self.episodes.add(row["episode"])
+
+    def counts(self) -> dict:
+        """The counts meta.json gives a complete conversion."""
+        return {"samples": len(self.ids), "episodes": len(self.episodes), "sets": dict(sorted(self.sets.items())),
+                "tasks": dict(sorted(self.tasks.items()))}
+
+
+def _check_directory(path: Path, meta: ConversionMeta) -> list[str]:
+    """A running convert, what a killed one left, the card, and what convert did not write."""
     problems: list[str] = []
     again = "run the same `vimagen convert` again"
     if is_busy(path):
@@ -134,9 +192,9 @@ def validate_converted(path: str | Path) -> list[str]:
             for p in sorted(path.iterdir())
             if TEMP_NAME.fullmatch(p.name)
         ]
-    if not meta.get("complete"):
+    if not meta.complete:
         problems.append(f"meta.json says the conversion is incomplete; {again}")
-    elif "command" in meta and not (path / "README.md").is_file():  # `vimagen convert` writes both
+    elif "command" in meta.data and not (path / "README.md").is_file():  # `vimagen convert` writes both
         problems.append(f"README.md: the dataset card is missing; {again} to rewrite it")
     problems += [
         f"{p.name}: not written by vimagen convert; move it out of the conversion (`datasets` and the trainers "
@@ -144,70 +202,37 @@ def validate_converted(path: str | Path) -> list[str]:
         for p in sorted(path.iterdir())
         if not is_ours(p.name) or (p.name in EXPORT_DIRS and not p.is_dir()) or p.is_symlink()
     ]
-    names = meta.get("shards")
-    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
-        problems.append("meta.json lists no shards (its \"shards\" entry is missing or edited)")
-        names = sorted(p.name for p in path.glob("*.parquet"))
-    problems += [
-        f"{p.name}: not one of the conversion's shards (meta.json lists {len(names)}); remove it: `datasets` "
-        f"would load it as samples"
-        for p in sorted(path.glob("*.parquet"))
-        if p.name not in names
-    ]
-    outputs = meta.get("outputs") if isinstance(meta.get("outputs"), dict) else None
-    if "outputs" in meta and outputs is None:
-        problems.append("meta.json: its \"outputs\" record is not a mapping (edited)")
-    ids: list[str] = []
-    exported = {target: [] for target in EXPORT_DIRS if (path / target).is_dir()}  # per sample, what it must list
-    sets: Counter = Counter()
-    tasks: Counter = Counter()
-    episodes: set[str] = set()
-    extra = 0
-    for name in names:
-        shard = path / name
-        if not shard.exists():
-            problems.append(f"shard {name} named in meta.json is missing; {again}")
-            continue
-        if outputs is not None and meta.get("complete"):
-            problems += _check_record(shard, outputs.get(name), (meta.get("inputs") or {}).get(name))
-        try:
-            f = pq.ParquetFile(shard)
-            if not f.schema_arrow.remove_metadata().equals(SCHEMA.remove_metadata()):
-                problems.append(f"shard {name} is not a conversation shard (its columns differ)")
-                continue
-            n = 0
-            for batch in f.iter_batches(batch_size=256):
-                for row in batch.to_pylist():
-                    n += 1
-                    ids.append(row["id"])
-                    for target, digests in exported.items():
-                        digests.append(_entry_digest(target, row))
-                    sets[row["set"]] += 1
-                    tasks[row["task"]] += 1
-                    episodes.add(row["episode"])
-                    for p in check_sample(row):
-                        if len(problems) < MAX_PROBLEMS:
-                            problems.append(f"{name}: {row['id']}: {p}")
-                        else:
-                            extra += 1
-            record = (outputs or {}).get(name)
-            if isinstance(record, dict) and record.get("samples") not in (None, n):
-                problems.append(f"shard {name} holds {n} samples, meta.json's outputs say {record['samples']}")
-        except (pa.ArrowException, OSError) as err:
-            problems.append(f"shard {name} does not read ({err}); {again}")
-    if meta.get("complete"):
-        found = {
-            "samples": len(ids),
-            "episodes": len(episodes),
-            "sets": dict(sorted(sets.items())),
-            "tasks": dict(sorted(tasks.items())),
-        }
-        for key, value in found.items():
-            if meta.get(key) != value:
-                problems.append(f"meta.json counts {key} {meta.get(key)}, the shards hold {value}")
-        problems += _check_exports(path, meta, ids, exported)
-    if extra:
-        problems.append(f"... and {extra} more problems")
+    return problems
+
+
+def _check_shard(shard: Path, meta: ConversionMeta, found: _Found) -> list[str]:
+    """One listed shard: present, as recorded, of the conversations' schema, every sample sound."""
+    again = "run the same `vimagen convert` again"
+    name = shard.name
+    if not shard.exists():
+        return [f"shard {name} named in meta.json is missing; {again}"]
+    problems = []
+    if meta.outputs is not None and meta.complete:
+        problems += _check_record(shard, meta.outputs.get(name), meta.inputs.get(name))
+    try:
+        f = pq.ParquetFile(shard)
+        if not f.schema_arrow.remove_metadata().equals(SCHEMA.remove_metadata()):
+            return [*problems, f"shard {name} is not a conversation shard (its columns differ)"]
+        n = 0
+        for batch in f.iter_batches(batch_size=256):
+            for row in batch.to_pylist():
+                n += 1
+                found.add(row)
+                for p in check_sample(row):
+                    if found.listed + len(problems) < MAX_PROBLEMS:
+                        problems.append(f"{name}: {row['id']}: {p}")
+                    else:
+                        found.extra += 1
+        record = (meta.outputs or {}).get(name)
+        if isinstance(record, dict) and record.get("samples") not in (None, n):
+            problems.append(f"shard {name} holds {n} samples, meta.json's outputs say {record['samples']}")
+    except (pa.ArrowException, OSError) as err:
+        problems.append(f"shard {name} does not read ({err}); {again}")
     return problems
 
 
@@ -244,14 +269,14 @@ def _digest(images: list[str], conversations: list[dict]) -> str:
     return hashlib.sha256(json.dumps([images, turns]).encode()).hexdigest()
 
 
-def _check_exports(path: Path, meta: dict, ids: list[str], exported: dict[str, list]) -> list[str]:
+def _check_exports(path: Path, meta: ConversionMeta, ids: list[str], exported: dict[str, list]) -> list[str]:
     """The exports `convert --export` wrote into the conversion: their listing names every sample, in order, with
     the sample's own images and conversations; every image file it names exists, and nothing else is there."""
     out = []
     fix = "remove {0}/ and run the same `vimagen convert --export {0}` again"
     llara = path / "llara"
     if llara.is_dir():
-        listing = llara / f"{meta.get('format')}.json"
+        listing = llara / f"{meta.format}.json"
         try:
             entries = json.loads(listing.read_text())
             images = [(llara, p) for e in entries for p in e["image"]]

@@ -57,10 +57,11 @@ def _root(version: bool = typer.Option(False, "--version", callback=_version, is
 
 
 def is_conversion(path: Path) -> bool:
-    meta = path / "meta.json"
+    from converters.meta import ConversionMeta
+
     try:
-        return path.is_dir() and json.loads(meta.read_text()).get("kind") == "conversations"
-    except (OSError, ValueError, AttributeError):
+        return path.is_dir() and ConversionMeta.read(path) is not None
+    except (OSError, ValueError):  # ConvertError: a meta.json that does not read is no conversion's
         return False
 
 
@@ -350,10 +351,9 @@ app.command("convert")(one_line_errors(resumable=True)(_convert))
 app.command("export")(one_line_errors()(_export))
 
 # Closed-loop evaluation commands live with the evaluation package.
+from vimagen.evaluation.cli import compare_command as _compare  # noqa: E402
 from vimagen.evaluation.cli import eval_command as _eval  # noqa: E402
 from vimagen.evaluation.cli import sweep_command as _sweep  # noqa: E402
-
-from vimagen.evaluation.cli import compare_command as _compare  # noqa: E402
 
 app.command("eval")(one_line_errors(resumable=True)(_eval))
 app.command("sweep")(one_line_errors(resumable=True)(_sweep))

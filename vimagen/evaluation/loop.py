@@ -18,10 +18,11 @@ import numpy as np
 
 from converters.actions import action_text, written_action_text
 from converters.episodes import AssetRecord, EpisodeRecord, ObjectName, View
+from converters.formats import D_INBC, IMAGE_ORDERS, MAIN_FORMATS
 from converters.geometry import X_BOUNDS, Y_BOUNDS
 from converters.parse import AnswerError, first_step
 from converters.perception import Perception
-from converters.samples import IMAGE_ORDERS, MAIN_FORMATS, Describer, step_request
+from converters.samples import Describer, step_request
 from detectors import ExactDetector, NoiseSpec
 from vimagen.evaluation.policies.base import OracleHint, Policy, PolicyUnreachable, Request
 from vimagen.records import IDENTITY, Action, Episode, yaw_quaternion
@@ -52,7 +53,7 @@ class EvalOptions:
         record: what the episode's record holds, "policy" or "full" (see RECORDS).
     """
 
-    format: str = "d-inbc"
+    format: str = D_INBC
     max_steps: int = DEFAULT_MAX_STEPS
     on_parse_error: str = "fail"
     noise: NoiseSpec = field(default_factory=NoiseSpec)

@@ -19,7 +19,7 @@ from detectors import check_level
 from detectors.noise import check_kind
 from vimagen.evaluation.run import EvalConfig, EvalError, EvalRun, as_recorded, backend_session, run_eval
 from vimagen.evaluation.summary import Summary, summarise, wilson
-from vimagen.recorder import write_json_atomic
+from vimagen.writers import atomic_path, write_json_atomic, write_text_atomic
 
 SWEEP_META = "sweep.json"
 COLUMNS = ("partition", "task", "noise", "level", "episodes", "successes", "success", "ci95_low", "ci95_high", "drop")
@@ -48,7 +48,7 @@ def parse_levels(spec: str, kind: str) -> tuple[float, ...]:
 
 
 def cell_config(base: EvalConfig, kind: str, level: float) -> EvalConfig:
-    return replace(base, noise=base.noise_spec().with_level(kind, level).text())
+    return replace(base, noise=base.noise.with_level(kind, level))
 
 
 def cell_dir(out: Path, kind: str, level: float) -> Path:
@@ -125,7 +125,7 @@ def run_sweep(out: str | Path, base: EvalConfig, kind: str, levels: tuple[float,
     `backend` "ray" one Ray (at `ray_address`, else a local one of `workers` CPUs) runs every cell's units."""
     out = Path(out)
     check_kind(kind)
-    if any(k == kind for k, _ in base.noise_spec().levels):
+    if any(k == kind for k, _ in base.noise.levels):
         raise EvalError(f"--noise already sets {kind}, which the sweep varies; leave it out of --noise")
     meta = {"kind": "sweep", "noise_kind": kind, "levels": list(levels), "base": base.to_dict()}
     check_sweep_output(out, meta)
@@ -150,12 +150,6 @@ def run_sweep(out: str | Path, base: EvalConfig, kind: str, levels: tuple[float,
     return result
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-
-
 def markdown(result: SweepResult) -> str:
     lines = ["| " + " | ".join(COLUMNS) + " |", "|---|---|---|" + "---:|" * (len(COLUMNS) - 3)]
     note = ("\nsuccess in %; ci95_low / ci95_high: its Wilson 95 % interval over the n = episodes of the row; "
@@ -174,8 +168,8 @@ def write_tables(out: Path, result: SweepResult) -> None:
     writer.writeheader()
     for r in result.rows():
         writer.writerow({**r, "drop": "" if r["drop"] is None else r["drop"]})
-    _atomic_text(out / "sweep.csv", buf.getvalue())
-    _atomic_text(out / "sweep.md", markdown(result))
+    write_text_atomic(out / "sweep.csv", buf.getvalue())
+    write_text_atomic(out / "sweep.md", markdown(result))
 
 
 def plot(path: Path, result: SweepResult) -> None:
@@ -206,7 +200,6 @@ def plot(path: Path, result: SweepResult) -> None:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, format=path.suffix.lstrip("."))
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=path.suffix.lstrip("."))
     plt.close(fig)
-    tmp.replace(path)

@@ -19,6 +19,7 @@ import os
 import sys
 from importlib.metadata import EntryPoint, entry_points
 
+from converters.formats import D_INBC
 from vimagen.evaluation.policies.base import OracleHint, Policy, PolicyError, PolicyUnreachable, Request
 
 ENTRY_POINTS = "vimagen.policies"  # the entry-point group of the policies' factories
@@ -28,7 +29,7 @@ EXTRA_HINT = {"litevlp": "install the train extra: pip install -e '.[train]'",
 
 __all__ = ["ENTRY_POINTS", "OracleHint", "Policy", "PolicyError", "Request", "check_policy", "load_policy",
            "registered", "request_defaults", "resolve_request_options", "split_spec", "PolicyUnreachable"]
-REQUEST_DEFAULTS = {"format": "d-inbc", "image_order": "collection", "max_history": 4}
+REQUEST_DEFAULTS = {"format": D_INBC, "image_order": "collection", "max_history": 4}
 OPTION_FLAGS = {"format": "--format", "image_order": "--image-order", "max_history": "--max-history"}
 
 
