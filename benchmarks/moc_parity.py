@@ -20,6 +20,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from learn import HELD_OUT_SEED, Stages  # noqa: E402
 
+from converters.formats import LITEVLP_M  # noqa: E402
+from vimagen.writers import write_text_atomic  # noqa: E402
+
 TASKS = "follow_order,rearrange,twist,pick_in_order_then_restore,manipulate_old_neighbor,rotate"
 
 
@@ -40,6 +43,20 @@ def run_figures(run: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    work = args.work.resolve()
+    work.mkdir(parents=True, exist_ok=True)
+    stages = Stages(work / "moc_parity.log")
+    model = prepare(args, work, stages)
+    figures = {name: train(args, work, stages, model, name, flag) for name, flag in (("moc", "--moc"),
+                                                                                     ("no-moc", "--no-moc"))}
+    text = report(args, figures, stages)
+    write_text_atomic(work / "report.md", text)
+    write_text_atomic(work / "report.json", json.dumps(figures, indent=2, default=str))
+    print(text)
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--work", type=Path, default=Path("moc-parity-work"))
     p.add_argument("--tasks", default=TASKS)
@@ -59,18 +76,18 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
-    args = p.parse_args(argv)
+    return p.parse_args(argv)
 
-    work = args.work.resolve()
-    work.mkdir(parents=True, exist_ok=True)
-    stages = Stages(work / "moc_parity.log")
+
+def prepare(args: argparse.Namespace, work: Path, stages: Stages) -> Path:
+    """The episodes and held-out episodes, their litevlp-m conversions and the random model; returns the model."""
     n_tasks = len(args.tasks.split(","))
     stages.run("generate", ["vimagen", "generate", "--tasks", args.tasks, "--n", str(args.episodes_per_task * n_tasks),
                             "--out", str(work / "episodes"), "--workers", str(args.workers)])
     stages.run("generate", ["vimagen", "generate", "--tasks", args.tasks, "--n", str(8 * n_tasks), "--seed",
                             str(HELD_OUT_SEED), "--out", str(work / "held-out-episodes"), "--workers", "1"])
-    for source, target in (("episodes", "litevlp-m"), ("held-out-episodes", "held-out")):
-        stages.run("convert", ["vimagen", "convert", str(work / source), "--format", "litevlp-m", "--out",
+    for source, target in (("episodes", LITEVLP_M), ("held-out-episodes", "held-out")):
+        stages.run("convert", ["vimagen", "convert", str(work / source), "--format", LITEVLP_M, "--out",
                                str(work / target), "--workers", str(args.workers)])
     model = work / "model"
     if not (model / "config.json").exists():
@@ -79,20 +96,27 @@ def main(argv: list[str] | None = None) -> None:
                                   "--vision-hidden", str(args.vision_hidden), "--vision-layers",
                                   str(args.vision_layers), "--image-size", str(args.image_size),
                                   "--vocab-from", str(work / "litevlp-m"), "--seed", str(args.seed)])
+    return model
+
+
+def train(args: argparse.Namespace, work: Path, stages: Stages, model: Path, name: str, flag: str) -> dict:
+    """One training run (kept when its weights exist: the benchmark resumes) and its figures."""
     device = ["--bf16", "True"] if args.device == "cuda" else ["--use_cpu", "True"]
-    figures = {}
-    for name, flag in (("moc", "--moc"), ("no-moc", "--no-moc")):
-        run = work / f"run-{name}"
-        if not (run / "model.safetensors").exists():
-            stages.run(f"train {name}", [
-                "litevlp-train", "train", "--data", str(work / "litevlp-m"), "--model", str(model), "--out", str(run),
-                flag, "--max-tiles", str(args.max_tiles), "--freeze_vision", "False", "--max_steps", str(args.steps),
-                "--per_device_train_batch_size", str(args.batch), "--learning_rate", str(args.lr), "--warmup_steps",
-                "0.05", "--logging_steps", "25",
-                "--save_steps", str(10 * args.steps), "--seed", str(args.seed), "--eval_every", str(args.steps // 3),
-                "--held_out", str(work / "held-out"), "--held_out_samples", str(args.held_out_samples),
-                "--dataloader_num_workers", "0", *device])
-        figures[name] = run_figures(run)
+    run = work / f"run-{name}"
+    if not (run / "model.safetensors").exists():
+        stages.run(f"train {name}", [
+            "litevlp-train", "train", "--data", str(work / "litevlp-m"), "--model", str(model), "--out", str(run),
+            flag, "--max-tiles", str(args.max_tiles), "--freeze_vision", "False", "--max_steps", str(args.steps),
+            "--per_device_train_batch_size", str(args.batch), "--learning_rate", str(args.lr), "--warmup_steps",
+            "0.05", "--logging_steps", "25",
+            "--save_steps", str(10 * args.steps), "--seed", str(args.seed), "--eval_every", str(args.steps // 3),
+            "--held_out", str(work / "held-out"), "--held_out_samples", str(args.held_out_samples),
+            "--dataloader_num_workers", "0", *device])
+    return run_figures(run)
+
+
+def report(args: argparse.Namespace, figures: dict, stages: Stages) -> str:
+    """The Markdown table: MOC against no MOC, the held-out curve and the time split."""
     moc, plain = figures["moc"], figures["no-moc"]
     lines = [f"# MOC parity ({args.tasks}; {args.episodes_per_task} episodes per task; {args.steps} steps, batch "
              f"{args.batch}; LLM {args.hidden}x{args.layers}, ViT {args.vision_hidden}x{args.vision_layers}, "
@@ -120,10 +144,7 @@ def main(argv: list[str] | None = None) -> None:
     total = sum(stages.times.values())
     lines += ["", "Time split (this invocation): " + ", ".join(f"{k} {v:.0f} s" for k, v in stages.times.items())
               + f", total {total:.0f} s"]
-    text = "\n".join(lines) + "\n"
-    (work / "report.md").write_text(text)
-    (work / "report.json").write_text(json.dumps(figures, indent=2, default=str))
-    print(text)
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

@@ -118,6 +118,38 @@ def run_round(model, variant: Variant, steps: int, device, bf16: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    import torch
+    from rich.console import Console
+
+    from litevlp_train import moc
+    from litevlp_train.train import make_collator
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    console = Console(width=120)
+    device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    bf16 = args.bf16 and device.type == "cuda"
+    config, encoder, features, tasks = load_batch(args)
+    model = build_model(args, config, device)
+    n_params = sum(p.numel() for p in model.parameters())
+    console.print(
+        f"{'tiny layers, 448-px images' if args.tiny else 'InternVL2-1B architecture'}: {n_params / 1e6:.1f} M "
+        f"parameters, device {device} ({torch.cuda.get_device_name(device) if device.type == 'cuda' else 'CPU'}), "
+        f"{'bf16 autocast' if bf16 else 'float32'}, attention {args.attn}, batch {len(features)} from "
+        f"{len(tasks)} tasks ({', '.join(tasks)}), {args.rounds} x {args.steps} timed steps per variant"
+    )
+    variants = []
+    for name, cfg in (("MOC", moc.MOCConfig()), ("no MOC", moc.MOCConfig(enabled=False))):
+        batch = make_collator(model, encoder, cfg)(features)
+        variants.append(Variant(name, batch, int(batch["attention_mask"].sum())))
+    for r in range(args.rounds):
+        for variant in variants if r % 2 == 0 else reversed(variants):
+            run_round(model, variant, args.steps, device, bf16)
+    report(console, variants, device)
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", required=True, type=Path, help="A litevlp-m conversion.")
     parser.add_argument("--batch", type=int, default=4, help="Samples per step (spread over tasks).")
@@ -133,21 +165,14 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.batch < 1 or args.steps < 1 or args.rounds < 1:
         sys.exit("error: --batch, --steps and --rounds must be at least 1")
+    return args
 
-    import torch
-    from rich.console import Console
 
-    from litevlp_train import moc
+def load_batch(args: argparse.Namespace):
+    """The model config, the chat encoder, and `--batch` encoded samples spread over tasks (with their tasks)."""
     from litevlp_train.data import ChatEncoder, ConversationDataset, DataError, load_sets, spread_over_tasks
-    from litevlp_train.model import LiteVLPForConditionalGeneration, freeze_vision
     from litevlp_train.tiny import build_tokenizer, image_processor, set_corpus, template_corpus, tiny_config
-    from litevlp_train.train import make_collator
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    console = Console(width=120)
-    device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
-    bf16 = args.bf16 and device.type == "cuda"
     try:
         tokenizer = build_tokenizer(list(template_corpus()) + list(set_corpus(args.data)),
                                     style="phrases" if args.tiny else "words")
@@ -163,6 +188,15 @@ def main(argv: list[str] | None = None) -> None:
         tasks = sorted({rows[i]["task"] for i in picks})
         dataset = ConversationDataset(rows, encoder)
         features = [dataset[i] for i in picks]
+    return config, encoder, features, tasks
+
+
+def build_model(args: argparse.Namespace, config, device):
+    """The model on `device`, seeded, vision frozen (as the trainer does), in training mode."""
+    import torch
+
+    from litevlp_train.model import LiteVLPForConditionalGeneration, freeze_vision
+
     torch.manual_seed(0)
     try:
         model = LiteVLPForConditionalGeneration._from_config(config, attn_implementation=args.attn)
@@ -172,20 +206,11 @@ def main(argv: list[str] | None = None) -> None:
     freeze_vision(model)
     if args.gradient_checkpointing:
         model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
-    n_params = sum(p.numel() for p in model.parameters())
-    console.print(
-        f"{'tiny layers, 448-px images' if args.tiny else 'InternVL2-1B architecture'}: {n_params / 1e6:.1f} M "
-        f"parameters, device {device} ({torch.cuda.get_device_name(device) if device.type == 'cuda' else 'CPU'}), "
-        f"{'bf16 autocast' if bf16 else 'float32'}, attention {args.attn}, batch {len(features)} from "
-        f"{len(tasks)} tasks ({', '.join(tasks)}), {args.rounds} x {args.steps} timed steps per variant"
-    )
-    variants = []
-    for name, cfg in (("MOC", moc.MOCConfig()), ("no MOC", moc.MOCConfig(enabled=False))):
-        batch = make_collator(model, encoder, cfg)(features)
-        variants.append(Variant(name, batch, int(batch["attention_mask"].sum())))
-    for r in range(args.rounds):
-        for variant in variants if r % 2 == 0 else reversed(variants):
-            run_round(model, variant, args.steps, device, bf16)
+    return model
+
+
+def report(console, variants: list[Variant], device) -> None:
+    """Each variant's step split and memory, then MOC against no MOC."""
     for v in variants:
         keep = v.batch["moc_keep"]
         split = [statistics.median(x) * 1000 for x in (v.vit, v.llm, v.optimizer)]

@@ -7,15 +7,17 @@ pixel (4-6 mm) of where it was.
 
 from __future__ import annotations
 
-WIDTH, HEIGHT = 256, 128
-X_BOUNDS = (0.25, 0.75)  # table x (rows), metres
-Y_BOUNDS = (-0.5, 0.5)  # table y (columns), metres
+import re
+
+from vimagen.sim.cameras import HEIGHT, WIDTH  # noqa: F401  (the front view's size, re-exported)
+from vimagen.sim.world import X_BOUNDS, Y_BOUNDS  # the table's workspace, metres: x rows, y columns
+
 PIXEL_EPSILON = 1e-6  # pixels; far below float32's resolution of a recorded position (about 1e-5 pixels)
 
 
 def position_to_subpixel(x: float, y: float) -> tuple[float, float]:
     """(column, row) of the table point (x, y) in the front view, not truncated."""
-    return (y + 0.5) * 251 + 3, (x - 0.25) * 178 + 34
+    return (y - Y_BOUNDS[0]) * 251 + 3, (x - X_BOUNDS[0]) * 178 + 34
 
 
 def position_to_pixel(x: float, y: float) -> tuple[int, int]:
@@ -39,8 +41,8 @@ def _clip(v: float, lo: float, hi: float) -> float:
 def image_to_position(u: float, v: float) -> tuple[float, float]:
     """Table (x, y) in metres of normalised image coordinates (u across, v down), clipped to the workspace."""
     px, py = u * WIDTH, v * HEIGHT
-    y = _clip((px - 3) / 251 - 0.5, *Y_BOUNDS)
-    x = _clip((py - 34) / 178 + 0.25, *X_BOUNDS)
+    y = _clip((px - 3) / 251 + Y_BOUNDS[0], *Y_BOUNDS)
+    x = _clip((py - 34) / 178 + X_BOUNDS[0], *X_BOUNDS)
     return x, y
 
 
@@ -52,7 +54,10 @@ def box_numbers(
     return (x1 + x2) // 2 / width, (y1 + y2) // 2 / height, (x2 - x1) / width, (y2 - y1) / height
 
 
+BOX = re.compile(r"<b>\((.+?), (.+?)\), \{(.+?), (.+?)\}</b>")  # box_text's boxes: their four numbers
+
+
 def box_text(numbers: tuple[float, ...]) -> str:
-    """ "<b>(cx, cy), {w, h}</b>" with three decimals."""
+    """ "<b>(cx, cy), {w, h}</b>" with three decimals (read back with BOX)."""
     cx, cy, w, h = numbers
     return f"<b>({cx:.3f}, {cy:.3f}), {{{w:.3f}, {h:.3f}}}</b>"

@@ -23,14 +23,13 @@ from .convert import EXPORT_DIRS, is_ours
 from .episodes import ConvertError
 from .export import internvl_conversations
 from .formats import MAIN_FORMATS
-from .geometry import HEIGHT, WIDTH
+from .geometry import BOX, HEIGHT, WIDTH
 from .meta import KIND, ConversionMeta
 from .parse import AnswerError, parse_answer
 from .writer import SCHEMA
 
 ACTION_SETS = set(MAIN_FORMATS) | {"act_pred"}
 BOX_SETS = {"obj_det", "obj_loc", "fut_pred"}
-_BOX = re.compile(r"<b>\((.+?), (.+?)\), \{(.+?), (.+?)\}</b>")
 _DELTA = re.compile(r"<d>\((.+?), (.+?)\)</d>")
 _DISTANCE = re.compile(r"<e>(.+?)</e>")
 _TOKEN = re.compile(r"<image(\d*)>")
@@ -81,7 +80,7 @@ def check_sample(row: dict) -> list[str]:
         if kind != "act_pred" and len(numbers) != len(steps):
             problems.append(f"answer has {len(numbers)} 'Step n:' lines but {len(steps)} readable actions")
     elif kind in BOX_SETS:
-        boxes = _BOX.findall(answer)
+        boxes = BOX.findall(answer)
         if not boxes and kind != "obj_det":
             problems.append("answer holds no box <b>(x, y), {w, h}</b>")
         for box in boxes:

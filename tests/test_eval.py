@@ -71,12 +71,19 @@ def test_a_policy_record_read_as_training_episodes_names_record_full(oracle_eval
         list(read_episodes(min(out.glob("visual_manipulation-*.parquet"))))
 
 
-def test_eval_resumes_and_refuses_other_options(oracle_eval):
+def test_eval_resumes_and_refuses_other_options(oracle_eval, monkeypatch):
     out, args, _ = oracle_eval
     shard = min(out.glob("*.parquet"))
     before = shard.stat().st_mtime_ns
-    again = runner.invoke(app, args)
-    assert again.exit_code == 0 and "already complete" in again.output
+    import vimagen.evaluation.policies as policies
+
+    def no_load(spec, **options):
+        raise AssertionError(f"a finished evaluation loaded its policy {spec}")
+
+    with monkeypatch.context() as m:  # a finished run sees it has nothing to do before it loads the policy
+        m.setattr(policies, "load_policy", no_load)
+        again = runner.invoke(app, args)
+    assert again.exit_code == 0 and "already complete" in again.output, again.output
     assert shard.stat().st_mtime_ns == before
     shard.unlink()  # a lost shard is evaluated again, the others kept
     again = runner.invoke(app, args)

@@ -20,8 +20,12 @@ POLICY_HELP = ("oracle, detector-oracle, openai:URL (an OpenAI-compatible server
 
 # The options eval and sweep share, declared once (typer reads the Option from the annotation).
 Policy = Annotated[str, typer.Option("--policy", help=POLICY_HELP)]
+Partitions = Annotated[str, typer.Option(help=PARTITIONS_HELP)]
+Tasks = Annotated[str, typer.Option(help="Comma list of tasks to evaluate (default: each partition's list).")]
+Out = Annotated[Path, typer.Option("--out", help="Output directory; the same command again resumes it.")]
+OnParseError = Annotated[str, typer.Option(help="fail (the episode fails, recorded) or random (LLaRA's random "
+                                                "action; still counted).")]
 Format = Annotated[str, typer.Option("--format", help=FORMAT_HELP)]
-OUT_HELP = "Output directory; the same command again resumes it."
 NoiseOn = Annotated[str, typer.Option(help="Which descriptions the noise degrades.")]
 Model = Annotated[str, typer.Option(help="openai: the served model's name (default: the server's first).")]
 MaxSteps = Annotated[int, typer.Option(help="At most this many actions per episode (LLaRA: 8).")]
@@ -72,6 +76,27 @@ def _request_options(policy: str, format, image_order, max_history, force: bool)
     if note:
         console.print(note, highlight=False, soft_wrap=True)
     return options
+
+
+def _checked(config: dict, factory: dict, workers: int, backend: str, ray_address: str | None):
+    """The options eval and sweep share, checked before any output: the EvalConfig (the noise parsed here, once),
+    the policy factory's options and the worker count. A bad one is a one-line error (exit 2)."""
+    from detectors import NoiseError, parse_noise
+    from vimagen.cliutil import UsageError, check_workers
+    from vimagen.evaluation.policies import PolicyError
+    from vimagen.evaluation.run import EvalConfig, EvalError
+    from vimagen.generation.backends import check_backend
+
+    try:
+        noise = parse_noise(config.pop("noise"), config.pop("noise_on"))
+        config = EvalConfig(partitions=_split(config.pop("partitions"), "--partitions"),
+                            tasks=_split(config.pop("tasks")), noise=noise, **config)
+        options = _policy_options(**factory)
+        workers = check_workers(workers)
+        check_backend(backend, workers, ray_address)
+    except (EvalError, NoiseError, PolicyError, UsageError, ValueError) as err:
+        _fail(str(err))
+    return config, options, workers
 
 
 def _policy_options(model, seed, timeout, retries, api_key) -> dict:
@@ -159,17 +184,16 @@ def _run(out: Path, config, workers: int, options: dict, label: str, backend: st
 
 def eval_command(
     policy: Policy,
-    partitions: str = typer.Option("L1,L2,L3,L4", help=PARTITIONS_HELP),
+    partitions: Partitions = "L1,L2,L3,L4",
     episodes: int = typer.Option(20, help="Episodes per task and partition (seeds --first-seed, +1, ...)."),
     first_seed: int = typer.Option(200_000, "--first-seed", help="Seed of each task's first episode (LLaRA: 200000); "
                                    "another block checks a checkpoint on seeds it was not tuned on."),
-    tasks: str = typer.Option("all", help="Comma list of tasks to evaluate (default: each partition's list)."),
+    tasks: Tasks = "all",
     format: Format = None,
-    out: Path = typer.Option(..., "--out", help=OUT_HELP),
+    out: Out = ...,
     model: Model = None,
     max_steps: MaxSteps = 8,
-    on_parse_error: str = typer.Option("fail", help="fail (the episode fails, recorded) or random (LLaRA's "
-                                                    "random action; still counted)."),
+    on_parse_error: OnParseError = "fail",
     noise: str = typer.Option("", help="Detector noise, e.g. loc=0.5,drop=0.1 (kinds: loc, scale, drop, "
                                        "spurious, label)."),
     noise_on: NoiseOn = "prompt,observations",
@@ -190,25 +214,16 @@ def eval_command(
     record: Record = "policy",
 ) -> None:
     """Evaluate a policy in closed loop on the evaluation partitions: success per task and partition."""
-    from detectors import NoiseError, parse_noise
-    from vimagen.cliutil import UsageError, check_workers, console
-    from vimagen.evaluation.policies import PolicyError
-    from vimagen.evaluation.run import EvalConfig, EvalError
+    from vimagen.cliutil import console
     from vimagen.evaluation.summary import summarise, table
-    from vimagen.generation.backends import check_backend
 
     request = _request_options(policy, format, image_order, max_history, force_format)
-    try:
-        spec = parse_noise(noise, noise_on)
-        config = EvalConfig(policy, _split(partitions, "--partitions"), episodes, _split(tasks), model,
-                            request["format"], max_steps, on_parse_error, spec.text(), spec.on,
-                            request["image_order"], request["max_history"], first_seed=first_seed,
-                            max_tokens=max_tokens, system_prompt=system_prompt, record=record)
-        options = _policy_options(model, seed, timeout, retries, api_key)
-        workers = check_workers(workers)
-        check_backend(backend, workers, ray_address)
-    except (EvalError, NoiseError, PolicyError, UsageError, ValueError) as err:
-        _fail(str(err))
+    config, options, workers = _checked(
+        dict(policy=policy, partitions=partitions, episodes=episodes, tasks=tasks, model=model, max_steps=max_steps,
+             on_parse_error=on_parse_error, noise=noise, noise_on=noise_on, first_seed=first_seed,
+             max_tokens=max_tokens, system_prompt=system_prompt, record=record, **request),
+        dict(model=model, seed=seed, timeout=timeout, retries=retries, api_key=api_key), workers, backend,
+        ray_address)
     run = _run(out, config, workers, options, "eval", backend, ray_address)
     summary = summarise(run.rows, config)
     console.print(table(summary))
@@ -233,16 +248,16 @@ def sweep_command(
     policy: Policy,
     noise_kind: str = typer.Option("loc", help="The noise kind to vary: loc, scale, drop, spurious or label."),
     levels: str = typer.Option("0,0.2,0.5,0.8", help="Comma list of levels (LiteVLP: 0.2, 0.5, 0.8)."),
-    partitions: str = typer.Option("L1,L2,L3", help=PARTITIONS_HELP),
+    partitions: Partitions = "L1,L2,L3",
     episodes: int = typer.Option(20, help="Episodes per task, partition and level."),
-    tasks: str = typer.Option("all", help="Comma list of tasks (default: each partition's list)."),
+    tasks: Tasks = "all",
     format: Format = None,
-    out: Path = typer.Option(..., "--out", help=OUT_HELP),
+    out: Out = ...,
     noise: str = typer.Option("", help="Fixed noise of other kinds added to every cell, e.g. drop=0.1."),
     noise_on: NoiseOn = "prompt,observations",
     model: Model = None,
     max_steps: MaxSteps = 8,
-    on_parse_error: str = typer.Option("fail", help="fail or random (LLaRA's random action)."),
+    on_parse_error: OnParseError = "fail",
     workers: Workers = DEFAULT_WORKERS,
     backend: Backend = "local",
     ray_address: RayAddress = None,
@@ -256,26 +271,39 @@ def sweep_command(
     record: Record = "policy",
 ) -> None:
     """Run the evaluation at every level of one noise kind: a success table (CSV, Markdown) and a plot."""
-    from detectors import NoiseError, parse_noise
-    from vimagen.cliutil import UsageError, check_workers, console
-    from vimagen.evaluation.policies import PolicyError, PolicyUnreachable
-    from vimagen.evaluation.run import EvalConfig, EvalError, RunFailed
-    from vimagen.evaluation.sweep import parse_levels, run_sweep
-    from vimagen.generation.backends import check_backend
+    from detectors import NoiseError
+    from vimagen.cliutil import console
+    from vimagen.evaluation.run import EvalError
+    from vimagen.evaluation.sweep import parse_levels
 
     request = _request_options(policy, format, None, None, force_format)
     try:
         grid = parse_levels(levels, noise_kind)
-        spec = parse_noise(noise, noise_on)
-        base = EvalConfig(policy, _split(partitions, "--partitions"), episodes, _split(tasks), model,
-                          request["format"], max_steps, on_parse_error, spec.text(), spec.on,
-                          request["image_order"], request["max_history"], max_tokens=max_tokens,
-                          system_prompt=system_prompt, record=record)
-        options = _policy_options(model, seed, timeout, retries, api_key)
-        workers = check_workers(workers)
-        check_backend(backend, workers, ray_address)
-    except (EvalError, NoiseError, PolicyError, UsageError, ValueError) as err:
+    except (EvalError, NoiseError) as err:
         _fail(str(err))
+    base, options, workers = _checked(
+        dict(policy=policy, partitions=partitions, episodes=episodes, tasks=tasks, model=model, max_steps=max_steps,
+             on_parse_error=on_parse_error, noise=noise, noise_on=noise_on, max_tokens=max_tokens,
+             system_prompt=system_prompt, record=record, **request),
+        dict(model=model, seed=seed, timeout=timeout, retries=retries, api_key=api_key), workers, backend,
+        ray_address)
+    result = _run_cells(out, base, noise_kind, grid, workers, options, backend, ray_address)
+    console.print(_sweep_table(policy, noise_kind, grid, result))
+    pf = sum(s.total("parse_failures") for s in result.summaries.values())
+    pe = sum(s.total("policy_errors") for s in result.summaries.values())
+    console.print(f"{pf} parse failures, {pe} episodes ended on a policy error; wrote {out}/sweep.csv, sweep.md, "
+                  "sweep.png and sweep.svg", highlight=False, soft_wrap=True)
+    for s in result.summaries.values():
+        _all_policy_errors(s)
+
+
+def _run_cells(out: Path, base, noise_kind: str, grid: tuple[float, ...], workers: int, options: dict, backend: str,
+               ray_address: str | None):
+    """Every cell of the sweep, each with its own progress display (one live at a time); one-line errors."""
+    from detectors import NoiseError
+    from vimagen.evaluation.policies import PolicyError, PolicyUnreachable
+    from vimagen.evaluation.run import EvalError, RunFailed
+    from vimagen.evaluation.sweep import run_sweep
 
     current: list[_Progress] = []  # one live display at a time: each cell stops the one before
 
@@ -309,6 +337,11 @@ def sweep_command(
         how = ("stopped by SIGTERM", 143) if isinstance(err, Stopped) else ("interrupted", 130)
         _fail(f"{how[0]}; finished cells and shards are kept in {out}: run the same command again to resume",
               code=how[1])
+    return result
+
+
+def _sweep_table(policy: str, noise_kind: str, grid: tuple[float, ...], result):
+    """Mean success per partition and level, with its interval and the drop against the first level."""
     from rich.table import Table
 
     from vimagen.evaluation.summary import interval_text
@@ -327,13 +360,7 @@ def sweep_command(
 
     for p in first.partitions():
         t.add_row(p, *(cell(p, lv) for lv in grid))
-    console.print(t)
-    pf = sum(s.total("parse_failures") for s in result.summaries.values())
-    pe = sum(s.total("policy_errors") for s in result.summaries.values())
-    console.print(f"{pf} parse failures, {pe} episodes ended on a policy error; wrote {out}/sweep.csv, sweep.md, "
-                  "sweep.png and sweep.svg", highlight=False, soft_wrap=True)
-    for s in result.summaries.values():
-        _all_policy_errors(s)
+    return t
 
 
 def compare_command(

@@ -27,19 +27,20 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
+from converters.formats import D_INBC
 from detectors import NoiseSpec, parse_noise
 from vimagen import GENERATOR_VERSION
 from vimagen.evaluation.loop import DEFAULT_MAX_STEPS, EvalOptions, evaluate_episode
 from vimagen.evaluation.records import SUMMARY_COLUMNS, EvalShardWriter
-from vimagen.recorder import SHARD_PATTERN, file_sha256, write_json_atomic
+from vimagen.recorder import SHARD_PATTERN, file_sha256
 from vimagen.sim.partitions import PARTITION_TASKS, PARTITIONS
+from vimagen.writers import TEMP_GLOB, write_bytes_atomic, write_json_atomic
 
 EVAL_SEED = 200_000
 MAX_EPISODES = 100_000  # per task: far above any benchmark's, and a plan that fits in memory
 UNIT_SIZE = 5
 EVAL_META = "eval.json"
 KIND = "evaluation"
-TEMP_GLOB = ".*.tmp-*"
 
 
 class EvalError(ValueError):
@@ -61,11 +62,10 @@ class EvalConfig:
     episodes: int
     tasks: tuple[str, ...] | None = None  # None: each partition's whole task list
     model: str | None = None
-    format: str = "d-inbc"
+    format: str = D_INBC
     max_steps: int = DEFAULT_MAX_STEPS
     on_parse_error: str = "fail"
-    noise: str = ""
-    noise_on: tuple[str, ...] = ("prompt", "observations")
+    noise: NoiseSpec = NoiseSpec()  # parsed at the command line; written to JSON as `noise` and `noise_on` text
     image_order: str = "collection"
     max_history: int = 4
     first_seed: int = EVAL_SEED
@@ -94,11 +94,8 @@ class EvalConfig:
             raise EvalError(str(err)) from None
         self.task_lists()
 
-    def noise_spec(self) -> NoiseSpec:
-        return parse_noise(self.noise, ",".join(self.noise_on))
-
     def options(self) -> EvalOptions:
-        return EvalOptions(self.format, self.max_steps, self.on_parse_error, self.noise_spec(), self.image_order,
+        return EvalOptions(self.format, self.max_steps, self.on_parse_error, self.noise, self.image_order,
                            self.max_history, self.record)
 
     def task_lists(self) -> dict[str, tuple[str, ...]]:
@@ -120,7 +117,8 @@ class EvalConfig:
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        d["partitions"], d["noise_on"] = list(self.partitions), list(self.noise_on)
+        d["partitions"] = list(self.partitions)
+        d["noise"], d["noise_on"] = self.noise.text(), list(self.noise.on)
         d["tasks"] = None if self.tasks is None else list(self.tasks)
         for key, default in (("max_tokens", None), ("system_prompt", "")):  # added later: absent when unused, so
             if d[key] == default:                                            # older evaluations still resume
@@ -130,7 +128,8 @@ class EvalConfig:
     @classmethod
     def from_dict(cls, d: dict) -> EvalConfig:
         d = as_recorded(d)
-        d["partitions"], d["noise_on"] = tuple(d["partitions"]), tuple(d["noise_on"])
+        d["partitions"] = tuple(d["partitions"])
+        d["noise"] = parse_noise(d["noise"], ",".join(d.pop("noise_on")))
         d["tasks"] = None if d["tasks"] is None else tuple(d["tasks"])
         return cls(**d)
 
@@ -336,7 +335,7 @@ def run_unit(unit: EvalUnit, out_dir: Path, config: EvalConfig, world, policy,
 def iter_unit(unit: EvalUnit, out_dir: Path, config: EvalConfig, world, policy,
               watch: ServerWatch | None = None):
     """run_unit as a generator: yields each episode's success as it finishes, returns the UnitDone."""
-    options, record_config = config.options(), {**config.to_dict(), "noise": config.noise_spec().text()}
+    options, record_config = config.options(), config.to_dict()
     t0, spent, successes, steps = time.perf_counter(), 0.0, 0, 0
     with EvalShardWriter(out_dir / unit.shard_name, record_config) as shard:
         for seed in unit.seeds:
@@ -379,7 +378,7 @@ def _run_ray(todo: list[EvalUnit], out: Path, config: EvalConfig, workers: int, 
     """The units as Ray tasks, one unit of seeds each (generate's `ray_map`); each finished shard is written into
     `out` by this process as it comes back; on any stop the tasks still running are cancelled."""
     from vimagen.evaluation.policies import PolicyError
-    from vimagen.generation.backends import TaskDone, TaskFailed, ray_map, write_bytes_atomic
+    from vimagen.generation.backends import TaskDone, TaskFailed, ray_map
 
     with backend_session("ray", address, workers), \
             closing(ray_map(_ray_unit, todo, config, policy_options)) as events:
@@ -387,7 +386,7 @@ def _run_ray(todo: list[EvalUnit], out: Path, config: EvalConfig, workers: int, 
             for event in events:
                 if isinstance(event, TaskDone):
                     result, data = event.value
-                    write_bytes_atomic(out / event.item.shard_name, data)
+                    write_bytes_atomic(out / event.item.shard_name, data, fsync=True)
                     done(result)
                 elif on_episode is not None:
                     on_episode(event)
@@ -436,6 +435,28 @@ def prepare_output(out: Path, config: EvalConfig) -> dict:
     return meta
 
 
+def shard_intact(path: Path, record) -> bool:
+    """Whether the shard at `path` is the file eval.json recorded (size, then SHA-256)."""
+    return (isinstance(record, dict) and path.is_file() and not path.is_symlink()
+            and path.stat().st_size == record.get("bytes") and file_sha256(path) == record.get("sha256"))
+
+
+def finished(out: Path, config: EvalConfig, units: list[EvalUnit]) -> bool:
+    """Whether `out` holds this very evaluation with every unit's shard as recorded: nothing is left to evaluate.
+    Reads only (a policy need not be loaded for it); prepare_output and units_to_run then find the same."""
+    import json
+
+    try:
+        meta = json.loads((out / EVAL_META).read_text())
+    except (OSError, ValueError):
+        return False
+    if not isinstance(meta, dict) or meta.get("kind") != KIND or not isinstance(meta.get("outputs"), dict):
+        return False
+    if as_recorded(meta.get("config") or {}) != config.to_dict():
+        return False
+    return all(shard_intact(out / u.shard_name, meta["outputs"].get(u.shard_name)) for u in units)
+
+
 def units_to_run(out: Path, units: list[EvalUnit], meta: dict) -> list[EvalUnit]:
     """The units whose shard is missing or no longer the file eval.json recorded (size, SHA-256); such a shard, and
     one renamed into place just before a kill and never recorded, is removed to be evaluated again. An evaluation
@@ -453,7 +474,7 @@ def units_to_run(out: Path, units: list[EvalUnit], meta: dict) -> list[EvalUnit]
                     continue
                 except Exception:  # noqa: BLE001 - any unreadable shard is evaluated again
                     pass
-            elif record and path.stat().st_size == record.get("bytes") and file_sha256(path) == record.get("sha256"):
+            elif shard_intact(path, record):
                 continue
         outputs.pop(u.shard_name, None)
         if path.is_symlink() or path.is_file():
@@ -494,24 +515,19 @@ def run_eval(out: str | Path, config: EvalConfig, workers: int = 1, policy_optio
     `workers` processes, "ray" as Ray tasks (on `ray_address`, else a local Ray of `workers` CPUs); the records are
     the same. Raises EvalError for unusable input or output (RunFailed when the run cannot go on), PolicyError when
     the policy cannot be built."""
-    from vimagen.evaluation.summary import summarise, write_summary
+    from vimagen.evaluation.policies import check_policy, load_policy, registered, split_spec
     from vimagen.generation.lock import locked
 
     out = Path(out)
-    policy_options = {"model": config.model, **(policy_options or {})}
-    for key in ("max_tokens", "system_prompt"):
-        if getattr(config, key):
-            policy_options[key] = getattr(config, key)
+    policy_options = _factory_options(config, policy_options)
     units = plan(config, unit_size)
-    from vimagen.evaluation.policies import check_policy, load_policy, registered, split_spec
-
-    policy = None
     check_policy(config.policy, **policy_options)  # before any output: a bad policy leaves nothing
     # A `module:callable` policy is the user's code: it runs in a spawned worker even with one, so an os._exit or a
     # crash in it is a one-line error with the temporaries removed, not a silent end of this process.
-    contained = split_spec(config.policy)[0] not in registered()
-    if workers <= 1 and backend == "local" and not contained:
-        policy = load_policy(config.policy, **policy_options)
+    here = backend == "local" and split_spec(config.policy)[0] in registered()
+    policy = None
+    if here and workers <= 1 and not finished(out, config, units):  # a finished run loads no model
+        policy = load_policy(config.policy, **policy_options)  # before any output: a bad checkpoint leaves nothing
     if out.exists() and not out.is_dir():
         raise EvalError(f"--out {out} is a file; give a directory")
     out.mkdir(parents=True, exist_ok=True)
@@ -533,33 +549,51 @@ def run_eval(out: str | Path, config: EvalConfig, workers: int = 1, policy_optio
             if on_unit is not None:
                 on_unit(result)
 
-        if todo and backend == "ray":
-            _run_ray(todo, out, config, workers, ray_address, policy_options, done, on_episode)
-        elif todo and (workers <= 1 or len(todo) == 1) and not contained:
-            from vimagen.sim.world import World
-
-            policy = policy or load_policy(config.policy, **policy_options)
-            world, watch = World(), ServerWatch()
-            try:
-                for unit in todo:
-                    done(run_unit(unit, out, config, world, policy, watch, on_episode))
-            finally:
-                world.close()
-                close = getattr(policy, "close", None)
-                if close is not None:
-                    close()
-        elif todo:
-            _run_pool(todo, out, config, workers, policy_options, done, on_episode)
-        if policy is not None and not todo:
+        try:
+            if todo and backend == "ray":
+                _run_ray(todo, out, config, workers, ray_address, policy_options, done, on_episode)
+            elif todo and (workers <= 1 or len(todo) == 1) and here:
+                policy = policy or load_policy(config.policy, **policy_options)
+                _run_here(todo, out, config, policy, done, on_episode)
+            elif todo:
+                _run_pool(todo, out, config, workers, policy_options, done, on_episode)
+        finally:
             close = getattr(policy, "close", None)
             if close is not None:
                 close()
         run.seconds = time.perf_counter() - t0
-        run.rows = read_rows(out, units)
-        summary = summarise(run.rows, config)
-        write_summary(out, summary)
-        meta.update({"complete": True, "shards": [u.shard_name for u in units],
-                     "episodes": len(run.rows),
-                     "seconds": round(meta.get("seconds", 0.0) + run.seconds, 3)})
-        write_json_atomic(out / EVAL_META, meta)
+        _finish(out, units, meta, run)
     return run
+
+
+def _factory_options(config: EvalConfig, given: dict | None) -> dict:
+    """What the policy factory gets: the caller's options, the served model, and the config's answer limits."""
+    options = {"model": config.model, **(given or {})}
+    for key in ("max_tokens", "system_prompt"):
+        if getattr(config, key):
+            options[key] = getattr(config, key)
+    return options
+
+
+def _run_here(todo: list[EvalUnit], out: Path, config: EvalConfig, policy, done: Callable[[UnitDone], None],
+              on_episode: Callable[[bool], None] | None) -> None:
+    """The units one after another in this process, with one world."""
+    from vimagen.sim.world import World
+
+    world, watch = World(), ServerWatch()
+    try:
+        for unit in todo:
+            done(run_unit(unit, out, config, world, policy, watch, on_episode))
+    finally:
+        world.close()
+
+
+def _finish(out: Path, units: list[EvalUnit], meta: dict, run: EvalRun) -> None:
+    """Every unit done: the rows read back, summary.json and summary.md, and eval.json marked complete."""
+    from vimagen.evaluation.summary import summarise, write_summary
+
+    run.rows = read_rows(out, units)
+    write_summary(out, summarise(run.rows, run.config))
+    meta.update({"complete": True, "shards": [u.shard_name for u in units], "episodes": len(run.rows),
+                 "seconds": round(meta.get("seconds", 0.0) + run.seconds, 3)})
+    write_json_atomic(out / EVAL_META, meta)
