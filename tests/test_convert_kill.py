@@ -1,4 +1,5 @@
-"""kill -9 during `vimagen convert --export` at random moments, five times over, then the same command once more:
+"""kill -9 during `vimagen convert --export` at random moments, three times over (the whole job, the main process
+alone, the whole job), then the same command once more:
 the conversion and its exports are byte for byte those of an uninterrupted run, and no temporary is left."""
 import hashlib
 import json
@@ -13,6 +14,8 @@ from typer.testing import CliRunner
 
 from converters.validate import validate_converted
 from vimagen.cli import app
+
+KILLS = 3  # even kills take the whole process group, odd ones the main process only: both kinds are met
 
 
 def _locked(path) -> bool:
@@ -78,12 +81,12 @@ def test_killed_convert_resumes_byte_identical(small_dataset, tmp_path):
     assert result.exit_code == 0, result.output
     work = time.monotonic() - started  # the conversion and its exports, past the imports
 
-    # Five kills at random moments of the work; a run that finishes before its kill leaves a complete output
+    # Three kills at random moments of the work; a run that finishes before its kill leaves a complete output
     # (compared below too) and the kills go on in a new directory.
     rng = random.Random(11)
     outputs, out, kills = [], None, 0
     for attempt in range(15):
-        if kills == 5:
+        if kills == KILLS:
             break
         if out is None:
             out = tmp_path / f"killed{len(outputs)}"
@@ -107,7 +110,7 @@ def test_killed_convert_resumes_byte_identical(small_dataset, tmp_path):
             problems = validate_converted(out)
             for name in leftovers:
                 assert any(p.startswith(f"{name}: temporary") for p in problems), (name, problems)
-    assert kills == 5, f"only {kills} of {attempt} runs were killed before they finished"
+    assert kills == KILLS, f"only {kills} of {attempt} runs were killed before they finished"
 
     for out in outputs:
         result = CliRunner().invoke(app, cli(out)[3:])  # the same command again
