@@ -5,7 +5,8 @@ tasks (the first `n % len(tasks)` tasks, in the order given, get one more), each
 units of at most `unit_size` (default `UNIT_SIZE`), and unit u of a task tries seeds `seed + u * SEED_STRIDE`,
 `+1`, ... until it has its count of successful episodes. A failed seed is counted with its reason and never
 retried. Units are independent, so any number of workers, a Ray cluster or several machines (`shard_index` of
-`num_shards`: every `num_shards`-th unit of the plan) produce the same shards, byte for byte.
+`num_shards`: every `num_shards`-th unit of the plan) produce the same shards, byte for byte. The plan and the
+records passed between the generation modules are in job.py; `iter_unit` here runs one unit into its shard.
 
 `run_job` drives one job into an output directory: it resumes an interrupted output made with the same options
 (keeping a shard only if it has the size and SHA-256 the manifest recorded), refuses one made with other options
