@@ -71,12 +71,19 @@ def test_a_policy_record_read_as_training_episodes_names_record_full(oracle_eval
         list(read_episodes(min(out.glob("visual_manipulation-*.parquet"))))
 
 
-def test_eval_resumes_and_refuses_other_options(oracle_eval):
+def test_eval_resumes_and_refuses_other_options(oracle_eval, monkeypatch):
     out, args, _ = oracle_eval
     shard = min(out.glob("*.parquet"))
     before = shard.stat().st_mtime_ns
-    again = runner.invoke(app, args)
-    assert again.exit_code == 0 and "already complete" in again.output
+    import vimagen.evaluation.policies as policies
+
+    def no_load(spec, **options):
+        raise AssertionError(f"a finished evaluation loaded its policy {spec}")
+
+    with monkeypatch.context() as m:  # a finished run sees it has nothing to do before it loads the policy
+        m.setattr(policies, "load_policy", no_load)
+        again = runner.invoke(app, args)
+    assert again.exit_code == 0 and "already complete" in again.output, again.output
     assert shard.stat().st_mtime_ns == before
     shard.unlink()  # a lost shard is evaluated again, the others kept
     again = runner.invoke(app, args)
@@ -209,6 +216,32 @@ def test_user_callable_policy_and_the_budget(tmp_path, monkeypatch):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["partitions"]["L1"]["budget_spent"] == {"rotate": [200000]}
     sys.modules.pop("mypolicies", None)
+
+
+def test_a_package_registers_its_own_policy_as_an_entry_point(tmp_path, monkeypatch):
+    """What `pip install` of a package whose pyproject.toml names a `vimagen.policies` entry point leaves: its
+    dist-info, found on sys.path. A registered name whose module is absent is one line with its install hint."""
+    from vimagen.evaluation.policies import PolicyError, registered
+
+    (tmp_path / "their_policies.py").write_text("def make_policy(arg, **options):\n"
+                                                "    return lambda request: f'fixed {arg}'\n")
+    info = tmp_path / "their_policies-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: their-policies\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text("[vimagen.policies]\ntheirs = their_policies:make_policy\n"
+                                           "gone = no_such_module_here:make_policy\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    registered.cache_clear()
+    try:
+        assert {"oracle", "detector-oracle", "openai", "litevlp", "theirs"} <= set(registered())
+        assert load_policy("theirs:7")(None) == "fixed 7"
+        with pytest.raises(PolicyError, match="policy 'gone' cannot be loaded .*no_such_module_here"):
+            load_policy("gone")
+    finally:
+        monkeypatch.undo()
+        registered.cache_clear()
+        sys.modules.pop("their_policies", None)
+    assert "theirs" not in registered()
 
 
 def test_noisy_detector_oracle_is_reproducible(world):

@@ -57,10 +57,11 @@ def _root(version: bool = typer.Option(False, "--version", callback=_version, is
 
 
 def is_conversion(path: Path) -> bool:
-    meta = path / "meta.json"
+    from converters.meta import ConversionMeta
+
     try:
-        return path.is_dir() and json.loads(meta.read_text()).get("kind") == "conversations"
-    except (OSError, ValueError, AttributeError):
+        return path.is_dir() and ConversionMeta.read(path) is not None
+    except (OSError, ValueError):  # ConvertError: a meta.json that does not read is no conversion's
         return False
 
 
@@ -155,7 +156,8 @@ def generate(
 ) -> None:
     """Run the oracle and record successful episodes as Parquet shards, in parallel and resumably."""
     from vimagen.generation.backends import make_backend
-    from vimagen.generation.generate import SEED_STRIDE, GenerationError, Job, run_job
+    from vimagen.generation.generate import run_job
+    from vimagen.generation.job import SEED_STRIDE, GenerationError, Job
     from vimagen.generation.manifest import load_manifest
     from vimagen.generation.progress import make_progress
     from vimagen.recorder import GenerationConfig
@@ -250,7 +252,7 @@ def validate(
                                "whose hashes were fixed up. A shard costs what generating it did."),
 ) -> None:
     """Check every shard (schema, images, T+1 observations, actions in the workspace) and the manifest."""
-    from vimagen.generation.generate import is_busy
+    from vimagen.generation.lock import is_busy
     from vimagen.generation.validate import validate as check
     from vimagen.quiet import silenced
 
@@ -349,10 +351,9 @@ app.command("convert")(one_line_errors(resumable=True)(_convert))
 app.command("export")(one_line_errors()(_export))
 
 # Closed-loop evaluation commands live with the evaluation package.
+from vimagen.evaluation.cli import compare_command as _compare  # noqa: E402
 from vimagen.evaluation.cli import eval_command as _eval  # noqa: E402
 from vimagen.evaluation.cli import sweep_command as _sweep  # noqa: E402
-
-from vimagen.evaluation.cli import compare_command as _compare  # noqa: E402
 
 app.command("eval")(one_line_errors(resumable=True)(_eval))
 app.command("sweep")(one_line_errors(resumable=True)(_sweep))
