@@ -1,6 +1,7 @@
 """The whole learning loop in one command: generate, convert, build a model, train from scratch, evaluate, report.
 
-    python benchmarks/learn.py                      # the CPU default (see DEFAULTS below); resumable
+    python benchmarks/learn.py                      # the CPU default (see LearnOptions below); resumable
+    python benchmarks/learn.py --format litevlp-m --tasks long-horizon   # goal and history images, MOC on
     python benchmarks/learn.py --device cuda --preset base --episodes-per-task 4000 --train-minutes 60
 
 Every stage is a vimagen / litevlp-train command, printed before it runs, so the loop is reproducible by hand;
@@ -17,32 +18,198 @@ The report is also written to WORK/report.md and WORK/report.json.
 from __future__ import annotations
 
 import argparse
+import ast
+import inspect
+import itertools
 import json
 import shlex
 import subprocess
 import sys
+import textwrap
 import time
+import typing
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
+from typing import IO
 
+from converters.retries import RETRY_SETS
 from litevlp_train.tiny import TOKENIZER_STYLES
 from vimagen.evaluation.summary import wilson  # Wilson 95 % interval, percent
 
-TASKS = "visual_manipulation,rotate,scene_understanding,novel_noun"
+FORMATS = ("d-inbc",)  # the request formats the loop trains
+ONE_STEP_TASKS = ("visual_manipulation", "rotate", "scene_understanding", "novel_noun")
+# Named task lists --tasks takes: the L1 tasks of VIMA's long-horizon groups (goal reaching: rearrange,
+# rearrange_then_restore; reasoning: same_shape, manipulate_old_neighbor; constraints: sweep_without_exceeding;
+# one-shot imitation: follow_order, pick_in_order_then_restore), LiteVLP's memory claim.
+TASK_GROUPS = {
+    "long-horizon": ("rearrange", "rearrange_then_restore", "follow_order", "same_shape", "manipulate_old_neighbor",
+                     "pick_in_order_then_restore", "sweep_without_exceeding"),
+}
+AUX_B_SETS = ("obj_loc", "obj_det", "act_pred", "fut_pred")
 HELD_OUT_SEED = 100_000  # train-partition seeds far from the training blocks (0 ...)
-# Chosen by measurement on the 2-core CPU machine (the runs are in the closing note of the learning-loop issue).
-DEFAULTS = dict(
-    preset="small", tokenizer="phrases", episodes_per_task=1000, sets="d-inbc,obj_loc", batch=8, lr=1.5e-3,
-    warmup=0.03, train_minutes=90.0, max_steps=32000, grounding_weight=1.0, eval_every=2500, eval_episodes=20,
-    loop_episodes=2, mix=False, group_by_length=False, retry_samples=True,
-)
+
+
+@dataclass(frozen=True)
+class LearnOptions:
+    """The loop's options, each the command-line option of its name (`episodes_per_task`: --episodes-per-task;
+    a bool also has its --no- form). The defaults are the CPU default, chosen by measurement on the 2-core machine
+    (the runs are in the closing note of the learning-loop issue)."""
+
+    work: Path = Path("learn-work")
+    """Working directory (resumable)."""
+    format: str = field(default="d-inbc", metadata={"choices": FORMATS})
+    """Request format: d-inbc (one image a request) or litevlp-m (goal images, history and current observation)."""
+    tasks: str = ",".join(ONE_STEP_TASKS)
+    """Comma list of tasks, or the name of a list: long-horizon (the seven L1 tasks of VIMA's long-horizon
+    groups)."""
+    episodes_per_task: int = 1000
+    """Episodes generated per task for training."""
+    sets: str | None = None
+    """Sets trained on: the format's set (d-inbc or litevlp-m) plus any of aux-b's obj_loc, obj_det, act_pred,
+    fut_pred (default: the format's set and obj_loc)."""
+    mix: bool = False
+    """LLaRA's 1:1 mix: each auxiliary set capped at the D-inBC count (`vimagen convert --mix`), instead of all of
+    aux-b's samples beside D-inBC."""
+    group_by_length: bool = False
+    """Batches of samples of like length (the Trainer's group_by_length): less padding per step."""
+    retry_samples: bool = True
+    """Add the format's retry samples (`vimagen convert --retry-samples`: the request after a missed pick, answered
+    with the episode's own action) and train on their set, d-inbc-retry or litevlp-m-retry (--no-retry-samples:
+    the format's set alone)."""
+    retry_misses: int = 1
+    """Retry samples with 1 .. this many misses in the history (`vimagen convert --retry-misses`)."""
+    moc: bool | None = None
+    """Multi-observation compression (default: on for litevlp-m, off for d-inbc's one image)."""
+    preset: str = "small"
+    """make-model preset (tiny, small, base, large)."""
+    tokenizer: str = field(default="phrases", metadata={"choices": TOKENIZER_STYLES})
+    """make-model's tokenizer style (words: one token per word wherever it stands)."""
+    hidden: int | None = None
+    """make-model's hidden size (default: the preset's)."""
+    layers: int | None = None
+    """make-model's layers (default: the preset's)."""
+    heads: int | None = None
+    """make-model's attention heads (default: the preset's)."""
+    image_size: int | None = None
+    """make-model's image side in pixels, a multiple of 28 (default: the preset's)."""
+    downsample_ratio: float | None = None
+    """make-model's pixel shuffle (0.5, or 1.0: 4x the tokens)."""
+    grounding_weight: float = 1.0
+    """Weight of the image-token grounding loss (litevlp_train.grounding); 0: off."""
+    batch: int = 8
+    """Samples per training step."""
+    lr: float = 1.5e-3
+    """Peak learning rate."""
+    warmup: float = 0.03
+    """Warm-up: a ratio of the training steps below 1, else steps."""
+    max_steps: int = 32000
+    """Training steps at most."""
+    train_minutes: float = 90.0
+    """Training stops at this wall-clock budget even before --max-steps."""
+    eval_every: int = 2500
+    """Measure every N training steps (held-out and closed-loop figures)."""
+    loop_episodes: int = 2
+    """Closed-loop episodes per task at each measurement during training."""
+    eval_episodes: int = 20
+    """Closed-loop episodes per task of the final evaluations (untrained and trained)."""
+    first_seed: int = 200_000
+    """First L1 seed of the final evaluations."""
+    max_tokens: int = 192
+    """Longest answer generated in closed loop (an untrained model writes to the limit)."""
+    device: str = field(default="cpu", metadata={"choices": ("cpu", "cuda")})
+    """Where the model trains and runs."""
+    workers: int = 2
+    """Processes of generation, conversion and CPU evaluation."""
+    seed: int = 0
+    """Seed of the model's weights and of the training order."""
+
+    @property
+    def task_names(self) -> tuple[str, ...]:
+        return TASK_GROUPS.get(self.tasks) or tuple(t for t in self.tasks.split(",") if t)
+
+    @property
+    def task_list(self) -> str:
+        return ",".join(self.task_names)
+
+    @property
+    def aux_sets(self) -> list[str]:
+        return [s for s in (self.sets or "").split(",") if s and s != self.format]
+
+    @property
+    def needs_aux_b(self) -> bool:
+        return bool(self.aux_sets or self.grounding_weight)  # the grounding targets come from aux-b's obj_det boxes
+
+    @property
+    def mixed(self) -> bool:
+        return self.mix and self.needs_aux_b  # aux-b --mix then holds the D-inBC samples
+
+    @property
+    def main_set(self) -> str:
+        """The main conversion's directory: the format's set, or its retry set when it holds retry samples."""
+        return RETRY_SETS[self.format] if self.retry_samples else self.format
+
+    @property
+    def train_sets(self) -> list[str]:
+        return [s for s in self.sets.split(",") if s] + ([RETRY_SETS[self.format]] if self.retry_samples else [])
+
+    @property
+    def uses_moc(self) -> bool:
+        return self.format == "litevlp-m" if self.moc is None else self.moc
+
+    def resolved(self) -> LearnOptions:
+        """Checked options with the defaults that depend on others filled in; exits in one line when they do not go
+        together (before anything is run)."""
+        sets = self.sets or f"{self.format},obj_loc"
+        names = [s for s in sets.split(",") if s]
+        unknown = set(names) - {self.format, *AUX_B_SETS}
+        if self.format not in names or unknown:
+            sys.exit(f"learn: --sets must hold {self.format} and only aux-b's {', '.join(AUX_B_SETS)} (got {sets})")
+        if self.mix and self.format != "d-inbc":
+            sys.exit(f"learn: --mix is LLaRA's D-inBC mix; it does not go with --format {self.format}")
+        if self.mix and self.needs_aux_b and self.retry_samples:
+            sys.exit("learn: retry samples (on by default) and --mix do not go together: the mix's D-inBC samples "
+                     "have no retries; add --no-retry-samples to train on the mix")
+        if self.retry_misses < 1:
+            sys.exit(f"learn: --retry-misses must be >= 1 (got {self.retry_misses})")
+        if not self.task_names:
+            sys.exit("learn: --tasks names no task")
+        return replace(self, sets=sets)
+
+
+def field_docs(cls) -> dict[str, str]:
+    """The docstring under each field of a dataclass (the string that follows the field in the class body)."""
+    body = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0].body
+    return {a.target.id: " ".join(b.value.value.split()) for a, b in itertools.pairwise(body)
+            if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)}
+
+
+def parse_options(argv: list[str] | None = None) -> LearnOptions:
+    """LearnOptions from the command line: one option per field, its help the field's docstring."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    docs, hints = field_docs(LearnOptions), typing.get_type_hints(LearnOptions)
+    for f in fields(LearnOptions):
+        kind = next(t for t in typing.get_args(hints[f.name]) or (hints[f.name],) if t is not type(None))
+        extra = {"action": argparse.BooleanOptionalAction} if kind is bool else {"type": kind}
+        p.add_argument("--" + f.name.replace("_", "-"), default=f.default, help=docs[f.name], **extra, **f.metadata)
+    return LearnOptions(**vars(p.parse_args(argv))).resolved()
+
+
+Runner = Callable[[list[str], IO[str]], int]
+
+
+def run_process(argv: list[str], log: IO[str]) -> int:
+    """A stage's command as a process of its own, its output into the log; returns its exit status."""
+    return subprocess.run(argv, stdout=log, stderr=subprocess.STDOUT, check=False).returncode
 
 
 class Stages:
-    """Runs the loop's commands, each printed and timed."""
+    """Runs the loop's commands, each printed and timed; `runner` runs one (its own process, by default)."""
 
-    def __init__(self, log: Path):
+    def __init__(self, log: Path, runner: Runner = run_process):
         self.times: dict[str, float] = {}
         self.log = log
+        self.runner = runner
 
     def run(self, name: str, argv: list[str]) -> None:
         line = " ".join(shlex.quote(a) for a in argv)
@@ -51,11 +218,11 @@ class Stages:
         with self.log.open("a") as log:
             log.write(f"\n$ {line}\n")
             log.flush()
-            done = subprocess.run(argv, stdout=log, stderr=subprocess.STDOUT)
+            code = self.runner(argv, log)
         self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - t0
-        if done.returncode:
+        if code:
             tail = self.log.read_text().splitlines()[-5:]
-            sys.exit(f"learn: {name} failed (exit {done.returncode}); see {self.log}:\n" + "\n".join(tail))
+            sys.exit(f"learn: {name} failed (exit {code}); see {self.log}:\n" + "\n".join(tail))
 
 
 def eval_figures(out: Path) -> dict:
@@ -104,19 +271,23 @@ def curve(run: Path) -> list[dict]:
     return rows
 
 
-def report(args, stages: Stages, work: Path) -> str:
+def report(o: LearnOptions, stages: Stages, work: Path) -> str:
     before, after = eval_figures(work / "eval-untrained"), eval_figures(work / "eval-trained")
-    lines = [f"# Learning loop ({args.preset}, {args.episodes_per_task} episodes per task, sets {args.sets}"
-             f"{' (1:1 mix)' if args.mix else ''}{', retry samples' if args.retry_samples else ''}"
-             f"{', grouped by length' if args.group_by_length else ''}, "
-             f"batch {args.batch}, lr {args.lr}, grounding weight {args.grounding_weight}, seed {args.seed}, "
-             f"device {args.device})", "",
-             f"Closed loop: L1, {args.eval_episodes} episodes per task, seeds {args.first_seed}.. "
-             "(success %, Wilson 95 % interval; first answers that parse).", "",
-             "| task | untrained | trained | 95 % CI | first answers parsed |", "|---|---|---|---|---|"]
+    layout = "" if o.format == "d-inbc" and not o.uses_moc else f"{o.format}, MOC {'on' if o.uses_moc else 'off'}, "
+    misses = f" (1-{o.retry_misses} misses)" if o.retry_misses > 1 else ""
+    lines = [f"# Learning loop ({layout}{o.preset}, {o.episodes_per_task} episodes per task, sets {o.sets}"
+             f"{' (1:1 mix)' if o.mix else ''}{', retry samples' + misses if o.retry_samples else ''}"
+             f"{', grouped by length' if o.group_by_length else ''}, "
+             f"batch {o.batch}, lr {o.lr}, grounding weight {o.grounding_weight}, seed {o.seed}, "
+             f"device {o.device})", ""]
+    if o.tasks in TASK_GROUPS:
+        lines += [f"Tasks: {o.tasks} = {', '.join(o.task_names)}.", ""]
+    lines += [f"Closed loop: L1, {o.eval_episodes} episodes per task, seeds {o.first_seed}.. "
+              "(success %, Wilson 95 % interval; first answers that parse).", "",
+              "| task | untrained | trained | 95 % CI | first answers parsed |", "|---|---|---|---|---|"]
     tot = {"n": 0, "success": 0, "first_parsed": 0}
     rates = []
-    for task in args.tasks.split(","):
+    for task in o.task_names:
         b, a = before.get(task, {"n": 0, "success": 0}), after.get(task, {"n": 0, "success": 0, "first_parsed": 0})
         lo, hi = wilson(a["success"], a["n"])
         rate = 100 * a["success"] / max(a["n"], 1)
@@ -131,7 +302,7 @@ def report(args, stages: Stages, work: Path) -> str:
                  f"**{sum(rates) / max(len(rates), 1):.1f}** (n={tot['n']}) | {lo:.1f}-{hi:.1f} | "
                  f"{tot['first_parsed']}/{tot['n']} ({100 * tot['first_parsed'] / max(tot['n'], 1):.0f} %) |")
     lines += ["", "Learning curve (logged during training; held-out teacher-forced figures, and closed-loop figures on "
-              f"{args.loop_episodes} episodes per task of seeds {args.first_seed + 10_000}..):", "",
+              f"{o.loop_episodes} episodes per task of seeds {o.first_seed + 10_000}..):", "",
               "| step | train loss | held-out loss | token acc | coord-digit loss | coord-digit acc | success | "
               "pick dist (m) | picks within 4 cm | pick spread (m) |", "|---|---|---|---|---|---|---|---|---|---|"]
 
@@ -151,125 +322,108 @@ def report(args, stages: Stages, work: Path) -> str:
     lines.append(f"| total | {total:.0f} | |")
     if (spent := trained_seconds(work / "run")) is not None:
         lines += ["", "Training clock over every invocation (the time budget's count, resumes included): "
-                  f"{spent:.0f} s ({spent / 60:.1f} min of {args.train_minutes:g})."]
+                  f"{spent:.0f} s ({spent / 60:.1f} min of {o.train_minutes:g})."]
     return "\n".join(lines) + "\n"
 
 
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--work", type=Path, default=Path("learn-work"), help="Working directory (resumable).")
-    p.add_argument("--tasks", default=TASKS)
-    p.add_argument("--episodes-per-task", type=int, default=DEFAULTS["episodes_per_task"])
-    p.add_argument("--sets", default=DEFAULTS["sets"],
-                   help="Sets trained on: d-inbc plus any of aux-b's obj_loc, obj_det, act_pred, fut_pred.")
-    p.add_argument("--mix", action="store_true", default=DEFAULTS["mix"],
-                   help="LLaRA's 1:1 mix: each auxiliary set capped at the D-inBC count (`vimagen convert --mix`), "
-                        "instead of all of aux-b's samples beside D-inBC.")
-    p.add_argument("--group-by-length", action="store_true", default=DEFAULTS["group_by_length"],
-                   help="Batches of samples of like length (the Trainer's group_by_length): less padding per step.")
-    p.add_argument("--retry-samples", action=argparse.BooleanOptionalAction, default=DEFAULTS["retry_samples"],
-                   help="Add D-inBC's retry samples (`vimagen convert --retry-samples`: the request after a missed "
-                        "pick, answered with the episode's own action) and train on their set d-inbc-retry "
-                        "(the default; --no-retry-samples trains on D-inBC alone).")
-    p.add_argument("--preset", default=DEFAULTS["preset"], help="make-model preset (tiny, small, base, large).")
-    p.add_argument("--tokenizer", default=DEFAULTS["tokenizer"], choices=TOKENIZER_STYLES,
-                   help="make-model's tokenizer style (words: one token per word wherever it stands).")
-    p.add_argument("--hidden", type=int)
-    p.add_argument("--layers", type=int)
-    p.add_argument("--heads", type=int)
-    p.add_argument("--image-size", type=int)
-    p.add_argument("--downsample-ratio", type=float, help="make-model's pixel shuffle (0.5, or 1.0: 4x the tokens)")
-    p.add_argument("--grounding-weight", type=float, default=DEFAULTS["grounding_weight"],
-                   help="Weight of the image-token grounding loss (litevlp_train.grounding); 0: off.")
-    p.add_argument("--batch", type=int, default=DEFAULTS["batch"])
-    p.add_argument("--lr", type=float, default=DEFAULTS["lr"])
-    p.add_argument("--warmup", type=float, default=DEFAULTS["warmup"])
-    p.add_argument("--max-steps", type=int, default=DEFAULTS["max_steps"])
-    p.add_argument("--train-minutes", type=float, default=DEFAULTS["train_minutes"],
-                   help="Training stops at this wall-clock budget even before --max-steps.")
-    p.add_argument("--eval-every", type=int, default=DEFAULTS["eval_every"])
-    p.add_argument("--loop-episodes", type=int, default=DEFAULTS["loop_episodes"],
-                   help="Closed-loop episodes per task at each measurement during training.")
-    p.add_argument("--eval-episodes", type=int, default=DEFAULTS["eval_episodes"])
-    p.add_argument("--first-seed", type=int, default=200_000)
-    p.add_argument("--max-tokens", type=int, default=192,
-                   help="Longest answer generated in closed loop (an untrained model writes to the limit).")
-    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--seed", type=int, default=0, help="Seed of the model's weights and of the training order.")
-    args = p.parse_args(argv)
-    sets = [s for s in args.sets.split(",") if s]
-    aux = [s for s in sets if s != "d-inbc"]
-    unknown = set(aux) - {"obj_loc", "obj_det", "act_pred", "fut_pred"}
-    if "d-inbc" not in sets or unknown:
-        sys.exit("learn: --sets must hold d-inbc and only aux-b's obj_loc, obj_det, act_pred, fut_pred "
-                 f"(got {args.sets})")
-    mixed = args.mix and bool(aux or args.grounding_weight)  # aux-b --mix then holds the D-inBC samples
-    if mixed and args.retry_samples:  # refused before anything is run
-        sys.exit("learn: retry samples (on by default) and --mix do not go together: the mix's D-inBC samples have "
-                 "no retries; add --no-retry-samples to train on the mix")
+def generate(stages: Stages, o: LearnOptions, work: Path) -> None:
+    """The training episodes, and ten episodes per task of far seeds for the held-out figures."""
+    n_tasks = len(o.task_names)
+    stages.run("generate", ["vimagen", "generate", "--tasks", o.task_list, "--n", str(o.episodes_per_task * n_tasks),
+                            "--out", str(work / "episodes"), "--workers", str(o.workers)])
+    stages.run("generate", ["vimagen", "generate", "--tasks", o.task_list, "--n", str(10 * n_tasks), "--seed",
+                            str(HELD_OUT_SEED), "--out", str(work / "held-out-episodes"), "--workers", "1"])
 
-    work = args.work.resolve()
-    work.mkdir(parents=True, exist_ok=True)
-    stages = Stages(work / "learn.log")
-    vimagen, trainer = ["vimagen"], ["litevlp-train"]
-    n_tasks = len(args.tasks.split(","))
-    stages.run("generate", vimagen + ["generate", "--tasks", args.tasks, "--n", str(args.episodes_per_task * n_tasks),
-                                      "--out", str(work / "episodes"), "--workers", str(args.workers)])
-    stages.run("generate", vimagen + ["generate", "--tasks", args.tasks, "--n", str(10 * n_tasks), "--seed",
-                                      str(HELD_OUT_SEED), "--out", str(work / "held-out-episodes"), "--workers", "1"])
-    main_set = work / ("d-inbc-retry" if args.retry_samples else "d-inbc")
-    if not mixed:
-        stages.run("convert", vimagen + ["convert", str(work / "episodes"), "--format", "d-inbc", "--out",
-                                         str(main_set), "--workers", str(args.workers),
-                                         *(["--retry-samples"] if args.retry_samples else [])])
-    if args.retry_samples:
-        sets.append("d-inbc-retry")
-    stages.run("convert", vimagen + ["convert", str(work / "held-out-episodes"), "--format", "d-inbc", "--out",
-                                     str(work / "held-out"), "--workers", "1"])
+
+def convert(stages: Stages, o: LearnOptions, work: Path) -> list[Path]:
+    """The conversions trained on (the format's set, with its retry samples, and aux-b or aux-b's mix) and the
+    held-out one; returns the directories trained on."""
+    main_set = work / o.main_set
+    fmt = ["--format", o.format]
+    retries = ["--retry-samples"] if o.retry_samples else []
+    if o.retry_samples and o.retry_misses > 1:
+        retries += ["--retry-misses", str(o.retry_misses)]
+    if not o.mixed:
+        stages.run("convert", ["vimagen", "convert", str(work / "episodes"), *fmt, "--out", str(main_set),
+                               "--workers", str(o.workers), *retries])
+    stages.run("convert", ["vimagen", "convert", str(work / "held-out-episodes"), *fmt, "--out",
+                           str(work / "held-out"), "--workers", "1"])
     data = [main_set]
-    if aux or args.grounding_weight:  # the grounding targets come from aux-b's obj_det boxes
-        data = [work / "aux-b-mix"] if mixed else data + [work / "aux-b"]
-        stages.run("convert", vimagen + ["convert", str(work / "episodes"), "--format", "aux-b", "--out",
-                                         str(data[-1]), "--workers", str(args.workers),
-                                         *(["--mix"] if mixed else [])])
+    if o.needs_aux_b:
+        data = [work / "aux-b-mix"] if o.mixed else data + [work / "aux-b"]
+        stages.run("convert", ["vimagen", "convert", str(work / "episodes"), "--format", "aux-b", "--out",
+                               str(data[-1]), "--workers", str(o.workers), *(["--mix"] if o.mixed else [])])
+    return data
+
+
+def make_model(stages: Stages, o: LearnOptions, work: Path, data: list[Path]) -> Path:
+    """The untrained model (its tokenizer learned from the data), unless it exists."""
     model = work / "model"
     if not (model / "config.json").exists():
         size = [f"--{k.replace('_', '-')}={v}" for k in ("hidden", "layers", "heads", "image_size", "downsample_ratio")
-                if (v := getattr(args, k)) is not None]
+                if (v := getattr(o, k)) is not None]
         vocab = [a for d in data for a in ("--vocab-from", str(d))]
-        stages.run("make-model", trainer + ["make-model", str(model), "--preset", args.preset, *size, *vocab,
-                                            "--tokenizer", args.tokenizer, "--seed", str(args.seed)])
-    common_eval = ["--partitions", "L1", "--tasks", args.tasks, "--episodes", str(args.eval_episodes),
-                   "--first-seed", str(args.first_seed), "--max-tokens", str(args.max_tokens),
-                   "--workers", "1" if args.device == "cuda" else str(args.workers)]
-    stages.run("eval untrained", vimagen + ["eval", "--policy", f"litevlp:{model}", *common_eval,
-                                            "--out", str(work / "eval-untrained")])
+        stages.run("make-model", ["litevlp-train", "make-model", str(model), "--preset", o.preset, *size, *vocab,
+                                  "--tokenizer", o.tokenizer, "--seed", str(o.seed)])
+    return model
+
+
+def evaluate(stages: Stages, o: LearnOptions, name: str, checkpoint: Path, out: Path) -> None:
+    """`vimagen eval` of a checkpoint on L1 (requests in the loop's format; d-inbc is eval's default)."""
+    fmt = [] if o.format == "d-inbc" else ["--format", o.format]
+    stages.run(name, ["vimagen", "eval", "--policy", f"litevlp:{checkpoint}", "--partitions", "L1", "--tasks",
+                      o.task_list, *fmt, "--episodes", str(o.eval_episodes), "--first-seed", str(o.first_seed),
+                      "--max-tokens", str(o.max_tokens), "--workers", "1" if o.device == "cuda" else str(o.workers),
+                      "--out", str(out)])
+
+
+def train(stages: Stages, o: LearnOptions, work: Path, data: list[Path], model: Path) -> Path:
+    """Training from scratch into WORK/run, unless its final model exists."""
     run = work / "run"
-    train = trainer + ["train", *[a for d in data for a in ("--data", str(d))], "--model", str(model), "--out",
-                       str(run), "--no-moc", "--sets", *sets, "--freeze_vision", "False",
-                       "--max_steps", str(args.max_steps), "--time_budget_minutes", str(args.train_minutes),
-                       "--per_device_train_batch_size", str(args.batch), "--learning_rate", str(args.lr),
-                       "--warmup_steps", str(args.warmup), "--weight_decay", "0.01",
-                       "--grounding_weight", str(args.grounding_weight), "--logging_steps", "50",
-                       "--save_steps", "500", "--save_total_limit", "2", "--seed", str(args.seed),
-                       "--eval_every", str(args.eval_every), "--held_out", str(work / "held-out"),
-                       "--eval_tasks", args.tasks, "--eval_episodes", str(args.loop_episodes),
-                       "--eval_first_seed", str(args.first_seed + 10_000), "--dataloader_num_workers", "0"]
-    train += ["--bf16", "True"] if args.device == "cuda" else ["--use_cpu", "True"]
-    if args.group_by_length:
-        train += ["--train_sampling_strategy", "group_by_length"]
+    argv = ["litevlp-train", "train", *[a for d in data for a in ("--data", str(d))], "--model", str(model), "--out",
+            str(run), "--moc" if o.uses_moc else "--no-moc", "--sets", *o.train_sets, "--freeze_vision", "False",
+            "--max_steps", str(o.max_steps), "--time_budget_minutes", str(o.train_minutes),
+            "--per_device_train_batch_size", str(o.batch), "--learning_rate", str(o.lr),
+            "--warmup_steps", str(o.warmup), "--weight_decay", "0.01",
+            "--grounding_weight", str(o.grounding_weight), "--logging_steps", "50",
+            "--save_steps", "500", "--save_total_limit", "2", "--seed", str(o.seed),
+            "--eval_every", str(o.eval_every), "--held_out", str(work / "held-out"),
+            "--eval_tasks", o.task_list, "--eval_episodes", str(o.loop_episodes),
+            "--eval_first_seed", str(o.first_seed + 10_000), "--dataloader_num_workers", "0"]
+    if o.format != "d-inbc":  # the trainer's closed loop asks in d-inbc unless told
+        argv += ["--eval_format", o.format]
+    argv += ["--bf16", "True"] if o.device == "cuda" else ["--use_cpu", "True"]
+    if o.group_by_length:
+        argv += ["--train_sampling_strategy", "group_by_length"]
     if not (run / "model.safetensors").exists():
-        stages.run("train", train)
-    stages.run("eval trained", vimagen + ["eval", "--policy", f"litevlp:{run}", *common_eval,
-                                          "--out", str(work / "eval-trained")])
-    text = report(args, stages, work)
+        stages.run("train", argv)
+    return run
+
+
+def write_report(o: LearnOptions, stages: Stages, work: Path, run: Path) -> str:
+    """WORK/report.md and WORK/report.json; returns the report's text."""
+    text = report(o, stages, work)
     (work / "report.md").write_text(text)
-    (work / "report.json").write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()},
+    (work / "report.json").write_text(json.dumps({"args": {k: str(v) for k, v in asdict(o).items()},
                                                   "untrained": eval_figures(work / "eval-untrained"),
                                                   "trained": eval_figures(work / "eval-trained"),
                                                   "curve": curve(run), "seconds": stages.times}, indent=2))
-    print(text)
+    return text
+
+
+def main(argv: list[str] | None = None, runner: Runner = run_process) -> None:
+    """The loop: each step runs its commands through `runner` (the tests run them in their own process)."""
+    options = parse_options(argv)  # every option checked before anything is run
+    work = options.work.resolve()
+    work.mkdir(parents=True, exist_ok=True)
+    stages = Stages(work / "learn.log", runner)
+    generate(stages, options, work)
+    data = convert(stages, options, work)
+    model = make_model(stages, options, work, data)
+    evaluate(stages, options, "eval untrained", model, work / "eval-untrained")
+    run = train(stages, options, work, data, model)
+    evaluate(stages, options, "eval trained", run, work / "eval-trained")
+    print(write_report(options, stages, work, run))
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ from .samples import Describer, Sample, answer_text, step_request
 
 RETRY_SUFFIX = "-retry"  # a retry sample's set: its format's name and this
 RETRY_FORMATS = ("d-inbc", "inbc", "litevlp-s")  # one image a request: the miss leaves it unchanged
+RETRY_SETS = {fmt: fmt + RETRY_SUFFIX for fmt in RETRY_FORMATS}  # each format's retry set: d-inbc-retry, ...
 MARGIN = 4  # pixels of bare table the miss's pick point keeps around it on every side
 TRIES = 200
 
@@ -56,7 +57,7 @@ def missed_pick(ep: EpisodeRecord, step: int) -> tuple[tuple[float, float], tupl
 
 def retry_samples(ep: EpisodeRecord, fmt: str, describer: Describer, answer: str = "multi") -> Iterator[Sample]:
     """One retry sample per action of a suction episode (none for the spatula's), in format `fmt` (one of
-    RETRY_FORMATS), set `fmt` + RETRY_SUFFIX. `describer` is the episode's, shared with its main samples: the miss
+    RETRY_FORMATS), set RETRY_SETS[fmt]. `describer` is the episode's, shared with its main samples: the miss
     leaves every observation as it was, so their detections are the same."""
     if fmt not in RETRY_FORMATS:
         raise ConvertError(f"retry samples apply to {', '.join(RETRY_FORMATS)} (one image a request), not {fmt}")
@@ -67,5 +68,5 @@ def retry_samples(ep: EpisodeRecord, fmt: str, describer: Describer, answer: str
         pick, place, turn = missed_pick(ep, i)
         tried = [*acts[:i], written_action_text(pick, place, turn, ep.end_effector), *acts[i:]]
         request = step_request(ep, fmt, i, tried, describer, history=tried[: i + 1])
-        yield Sample(f"{ep.key}_{i}_retry", fmt + RETRY_SUFFIX, ep.task, ep.partition, ep.key, i, request.images,
+        yield Sample(f"{ep.key}_{i}_retry", RETRY_SETS[fmt], ep.task, ep.partition, ep.key, i, request.images,
                      request.human, answer_text(tried, i + 1, answer))

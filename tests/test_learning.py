@@ -193,62 +193,88 @@ def test_eval_first_seed_moves_the_seed_block(tmp_path):
     assert not (tmp_path / "bad").exists()
 
 
-def test_learn_benchmark_runs_the_whole_loop_on_the_tiny_preset(tmp_path):
-    work = tmp_path / "work"
-    cmd = [sys.executable, str(ROOT / "benchmarks" / "learn.py"), "--work", str(work), "--tasks", "rotate",
-           "--episodes-per-task", "2", "--preset", "tiny", "--max-steps", "4", "--batch", "2", "--eval-every", "2",
-           "--eval-episodes", "1", "--loop-episodes", "1", "--workers", "1", "--sets", "d-inbc,obj_loc"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+def in_process(argv: list[str], log) -> int:
+    """A stage of benchmarks/learn.py run in this process, through the CLI app of its command (the loop's own runner
+    starts a process per stage, each importing torch and transformers again); its output goes to the loop's log."""
+    import traceback
+
+    from vimagen.cli import app as vimagen_app
+
+    result = CliRunner().invoke({"vimagen": vimagen_app, "litevlp-train": app}[argv[0]], argv[1:])
+    log.write(result.output)
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        log.write("".join(traceback.format_exception(*result.exc_info)))
+    return result.exit_code
+
+
+def commands(work: Path, prefix: str) -> list[str]:
+    return [ln for ln in (work / "learn.log").read_text().splitlines() if ln.startswith("$ " + prefix)]
+
+
+TINY_LOOP = ["--tasks", "rotate", "--episodes-per-task", "2", "--preset", "tiny", "--batch", "2", "--eval-every", "2",
+             "--eval-episodes", "1", "--loop-episodes", "1", "--workers", "1"]
+
+
+@pytest.fixture(scope="module")
+def learn_loop(tmp_path_factory):
+    """benchmarks/learn.py on the tiny preset, its stages in this process: D-inBC with its retry samples (the
+    default) and aux-b's obj_loc. Returns the module, the work directory and the arguments."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import learn
+
+    work = tmp_path_factory.mktemp("loop") / "work"
+    argv = ["--work", str(work), *TINY_LOOP, "--max-steps", "4", "--sets", "d-inbc,obj_loc"]
+    learn.main(argv, runner=in_process)
+    return learn, work, argv
+
+
+def test_learn_benchmark_runs_the_whole_loop_on_the_tiny_preset(learn_loop, capsys):
+    learn, work, argv = learn_loop
     report = (work / "report.md").read_text()
     assert "| rotate |" in report and "| **mean** |" in report and "| train |" in report
     clock = re.search(r"Training clock over every invocation .*: (\d+) s \((\d+\.\d) min of 90\)", report)
     assert clock and float(clock[2]) < 15, report[-400:]
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from learn import trained_seconds
-
-    assert 0 < trained_seconds(work / "run") < 900  # the final model's state holds the clock as training ended
+    assert 0 < learn.trained_seconds(work / "run") < 900  # the final model's state holds the clock as training ended
     data = json.loads((work / "report.json").read_text())
     assert data["trained"]["rotate"]["n"] == 1 and [r["step"] for r in data["curve"]] == [2, 4]
-    # Resumable: the same command again reruns nothing and prints the same table.
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
-    assert again.returncode == 0 and "| rotate |" in again.stdout
+    # Resumable: the same command again makes no model and trains nothing, and prints the same table.
+    capsys.readouterr()
+    learn.main(argv, runner=in_process)
+    assert "| rotate |" in capsys.readouterr().out
+    assert len(commands(work, "litevlp-train make-model")) == len(commands(work, "litevlp-train train")) == 1
+    assert len(commands(work, "vimagen eval")) == 4  # each evaluation again, which finds nothing left to do
 
 
-def test_learn_benchmark_mix_trains_on_llara_s_one_to_one_mix(tmp_path):
+def test_learn_benchmark_retry_samples_train_on_their_set(learn_loop):
+    """Retry samples (the default): D-inBC is converted with its retry samples, and the trainer is told their set."""
+    _, work, _ = learn_loop
+    meta = json.loads((work / "d-inbc-retry" / "meta.json").read_text())
+    assert meta["options"]["retries"] is True and meta["sets"] == {"d-inbc": 2, "d-inbc-retry": 2}
+    train = commands(work, "litevlp-train train")[0]
+    assert f"--data {work / 'd-inbc-retry'} --data {work / 'aux-b'}" in train
+    assert "--sets d-inbc obj_loc d-inbc-retry --freeze_vision" in train
+    assert "retry samples" in (work / "report.md").read_text()
+
+
+def test_learn_benchmark_mix_trains_on_llara_s_one_to_one_mix(learn_loop, tmp_path):
     """--mix: aux-b converted with --mix (D-inBC plus each auxiliary set capped at its count) is the only training
     data, so D-inBC is not counted twice and no separate d-inbc conversion is made."""
+    import shutil
+
     import pyarrow.parquet as pq
 
+    learn, loop_work, _ = learn_loop
     work = tmp_path / "work"
-    cmd = [sys.executable, str(ROOT / "benchmarks" / "learn.py"), "--work", str(work), "--tasks", "rotate",
-           "--episodes-per-task", "2", "--preset", "tiny", "--max-steps", "2", "--batch", "2", "--eval-every", "2",
-           "--eval-episodes", "1", "--loop-episodes", "1", "--workers", "1", "--sets", "d-inbc,obj_loc", "--mix",
-           "--group-by-length", "--no-retry-samples"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    for episodes in ("episodes", "held-out-episodes"):  # the same generation: `vimagen generate` finds it complete
+        shutil.copytree(loop_work / episodes, work / episodes)
+    learn.main(["--work", str(work), *TINY_LOOP, "--max-steps", "2", "--sets", "d-inbc,obj_loc", "--mix",
+                "--group-by-length", "--no-retry-samples"], runner=in_process)
     assert not (work / "d-inbc").exists()
     sets = [s for f in sorted((work / "aux-b-mix").glob("*.parquet")) for s in pq.read_table(f)["set"].to_pylist()]
     assert sets.count("obj_loc") <= sets.count("d-inbc") == 2
-    train = next(ln for ln in (work / "learn.log").read_text().splitlines() if ln.startswith("$ litevlp-train train"))
+    train = commands(work, "litevlp-train train")[0]
     assert f"--data {work / 'aux-b-mix'} --model" in train and "--train_sampling_strategy group_by_length" in train
     assert "(1:1 mix), grouped by length" in (work / "report.md").read_text()
-
-
-def test_learn_benchmark_retry_samples_train_on_their_set(tmp_path):
-    """--retry-samples: D-inBC is converted with its retry samples, and the trainer is told their set."""
-    work = tmp_path / "work"
-    cmd = [sys.executable, str(ROOT / "benchmarks" / "learn.py"), "--work", str(work), "--tasks", "rotate",
-           "--episodes-per-task", "2", "--preset", "tiny", "--max-steps", "2", "--batch", "2", "--eval-every", "2",
-           "--eval-episodes", "1", "--loop-episodes", "1", "--workers", "1", "--sets", "d-inbc", "--retry-samples"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
-    meta = json.loads((work / "d-inbc-retry" / "meta.json").read_text())
-    assert meta["options"]["retries"] is True and meta["sets"] == {"d-inbc": 2, "d-inbc-retry": 2}
-    train = next(ln for ln in (work / "learn.log").read_text().splitlines() if ln.startswith("$ litevlp-train train"))
-    assert f"--data {work / 'd-inbc-retry'} --data {work / 'aux-b'}" in train
-    assert "--sets d-inbc d-inbc-retry --freeze_vision" in train
-    assert "retry samples" in (work / "report.md").read_text()
 
 
 def test_learn_benchmark_refuses_the_mix_with_retry_samples_before_running_anything(tmp_path):
