@@ -37,7 +37,7 @@ from converters.retries import RETRY_SETS
 from litevlp_train.tiny import TOKENIZER_STYLES
 from vimagen.evaluation.summary import wilson  # Wilson 95 % interval, percent
 
-FORMATS = ("d-inbc",)  # the request formats the loop trains
+FORMATS = ("d-inbc", "litevlp-m")  # the request formats the loop trains: one image, or goal and history images
 ONE_STEP_TASKS = ("visual_manipulation", "rotate", "scene_understanding", "novel_noun")
 # Named task lists --tasks takes: the L1 tasks of VIMA's long-horizon groups (goal reaching: rearrange,
 # rearrange_then_restore; reasoning: same_shape, manipulate_old_neighbor; constraints: sweep_without_exceeding;

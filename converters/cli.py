@@ -92,8 +92,11 @@ def convert(
     retry_samples: bool = typer.Option(
         False,
         "--retry-samples",
-        help="d-inbc, inbc, litevlp-s: add, per suction action, the request after a missed pick (the miss in the "
-        "history, the same image), answered with that action (set <format>-retry).",
+        help="Main formats: add, per suction action, the request after a missed pick (the miss in the history, "
+        "the same observation), answered with that action (set <format>-retry).",
+    ),
+    retry_misses: int = typer.Option(
+        None, "--retry-misses", help="With --retry-samples: one retry sample per count of misses 1 .. N (default 1)."
     ),
 ) -> None:
     """Convert recorded episodes to a conversation dataset (Parquet shards with Features + meta.json)."""
@@ -116,7 +119,7 @@ def convert(
         check_out_path(out)
         check_apart(out, [dataset])
         options = ConvertOptions(format, answer, image_order, max_history, mix, seed, noise, noise_on,
-                                 retry_samples or None)
+                                 retry_samples or None, retry_misses)
         options.resolved()
     except (ConvertError, UsageError) as err:
         _fail(str(err))

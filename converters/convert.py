@@ -35,7 +35,7 @@ from .episodes import ConvertError, DatasetError, check_actions, open_shard, rea
 from .perception import Perception
 from .pool import pool_context, worker_init
 from .retries import RETRY_FORMATS, retry_samples
-from .samples import ANSWER_MODES, IMAGE_ORDERS, MAIN_FORMATS, Describer, main_samples
+from .samples import ANSWER_MODES, IMAGE_ORDERS, MAIN_FORMATS, SINGLE_IMAGE_FORMATS, Describer, main_samples
 from .writer import SampleShardWriter
 
 FORMATS = MAIN_FORMATS + tuple(AUX_SETS)
@@ -60,8 +60,10 @@ class ConvertOptions:
         noise: main sets only: detector noise of the descriptions, e.g. "loc=0.5,drop=0.1" (detectors.noise);
             draws seeded per (episode, image), so a noisy set is the same on every run.
         noise_on: which descriptions the noise degrades: "prompt", "observations" or both (comma list).
-        retries: d-inbc, inbc, litevlp-s only: add one retry sample per suction action (converters.retries), in
-            the set "<format>-retry". None when off, so conversions made before it resume.
+        retries: main sets only: add retry samples, the requests after missed picks (converters.retries), in the
+            set "<format>-retry". None when off, so conversions made before it resume.
+        retry_misses: with retries: per suction action, one retry sample with each count of misses 1 .. this.
+            None for 1, so conversions made before it resume.
     """
 
     format: str
@@ -73,6 +75,7 @@ class ConvertOptions:
     noise: str | None = None
     noise_on: str | None = None
     retries: bool | None = None
+    retry_misses: int | None = None
 
     def resolved(self) -> ConvertOptions:
         """Checked options with the format's defaults filled in. Raises ConvertError."""
@@ -109,10 +112,12 @@ class ConvertOptions:
                 raise ConvertError(str(err)) from None
             noise, noise_on = spec.text() or None, ",".join(spec.on) if spec.active else None
         if self.retries and self.format not in RETRY_FORMATS:
-            raise ConvertError(f"--retry-samples applies to {', '.join(RETRY_FORMATS)} only (a request of "
-                               f"{self.format} is not one image)")
+            raise ConvertError(f"--retry-samples applies to the main formats ({', '.join(RETRY_FORMATS)}) only")
+        if self.retry_misses is not None and not (self.retries and self.retry_misses >= 1):
+            raise ConvertError(f"--retry-misses must be >= 1 and goes with --retry-samples (got {self.retry_misses})")
         return ConvertOptions(self.format, self.answer, image_order, max_history, self.mix, self.seed, noise,
-                              noise_on, True if self.retries else None)
+                              noise_on, True if self.retries else None,
+                              self.retry_misses if self.retries and self.retry_misses != 1 else None)
 
     def perception(self) -> Perception:
         """The detector of every description: exact boxes, with the options' noise."""
@@ -124,7 +129,7 @@ class ConvertOptions:
 
 def _reads(options: ConvertOptions) -> dict:
     """Which optional columns the format needs."""
-    if options.format in ("inbc", "d-inbc", "litevlp-s"):  # retry samples read the frames' segmentation
+    if options.format in SINGLE_IMAGE_FORMATS:  # retry samples read the frames' segmentation
         return {"asset_segm": options.format != "inbc", "frame_segm": bool(options.retries)}
     return {"asset_segm": True, "asset_rgb": True, "frame_segm": True}
 
@@ -157,7 +162,9 @@ def convert_shard(shard: Path, out: Path, options: ConvertOptions) -> dict[str, 
                     )
                 )
                 if options.retries:
-                    write(retry_samples(ep, options.format, describer, options.answer))
+                    write(retry_samples(ep, options.format, describer, options.answer,
+                                        options.image_order or "collection", options.max_history or 0,
+                                        options.retry_misses or 1))
         elif not options.mix:
             for ep in episodes:
                 for samples in aux_samples(ep, AUX_SETS[options.format], detector, options.seed).values():

@@ -4,18 +4,22 @@ An oracle never misses, so every request in its episodes has the oracle's own ac
 tasks (visual_manipulation, rotate, ...) the only request of an episode is the first, with no history at all, and
 a policy trained on them has never seen a request with a history: after a first pick that misses, its second
 answer holds no action (learn8 and learn10: 42 and 52 of 80 episodes ended that way) and the episode fails where
-the step budget (8 actions) would allow another try.
+the step budget (8 actions) would allow another try. A policy that misses again and again meets requests after
+more misses than one (most failures left were answers that do not parse at the 4th-8th request).
 
-For every action `i` of a suction episode, one more sample with a miss inserted before it: a pick on the bare
-table, which grasps nothing (`vimagen.sim.effectors.pick_place` only lets the scene settle when no movable object
-is under the point: objects move under a millimetre, a few dozen pixels change), a place anywhere and a turn. Its
-history is actions 0..i-1 and that miss, its image is observation i (the scene the miss leaves as it was), its
-answer the episode's own answer from action i on, numbered one later. The miss is written as `vimagen eval` writes
-an executed answer into the history, and drawn from a generator of (episode, action), so a conversion is the same
-on every run.
+For every action `i` of a suction episode and every count k = 1 .. `misses`, one more sample with k misses
+inserted before it: each a pick on the bare table, which grasps nothing (`vimagen.sim.effectors.pick_place` only
+lets the scene settle when no movable object is under the point: objects move under a millimetre, a few dozen
+pixels change), a place anywhere and a turn. Its history is actions 0..i-1 and the k misses; as the misses leave
+the scene as it was, every request from the first miss on sees observation i: the image of the single-image
+formats, and litevlp-m's history images, where observation i repeats once per miss (`step_request`'s `seen`). Its
+answer is the episode's own answer from action i on, numbered k later. A miss is written as `vimagen eval` writes
+an executed answer into the history, and drawn from a generator of (episode, action, miss), so a conversion is the
+same on every run; the first miss's draw is the one conversions made before several misses had.
 
 Sweeps (the spatula) get none: a sweep on the bare table is a miss only if its path touches nothing, which the
-front view alone cannot tell.
+front view alone cannot tell, and a push that touches an object moves the scene (it is no longer the observation
+the sample would show).
 """
 
 from __future__ import annotations
@@ -30,19 +34,19 @@ from vimagen.sim.world import TABLE_ID  # also the table's segmentation value
 from .actions import episode_action_texts, written_action_text
 from .episodes import ConvertError, EpisodeRecord
 from .geometry import X_BOUNDS, Y_BOUNDS, position_to_image, position_to_pixel
-from .samples import Describer, Sample, answer_text, step_request
+from .samples import MAIN_FORMATS, Describer, Sample, answer_text, step_request
 
 RETRY_SUFFIX = "-retry"  # a retry sample's set: its format's name and this
-RETRY_FORMATS = ("d-inbc", "inbc", "litevlp-s")  # one image a request: the miss leaves it unchanged
+RETRY_FORMATS = MAIN_FORMATS  # a miss leaves the scene as it was, so every main format has its retry samples
 RETRY_SETS = {fmt: fmt + RETRY_SUFFIX for fmt in RETRY_FORMATS}  # each format's retry set: d-inbc-retry, ...
 MARGIN = 4  # pixels of bare table the miss's pick point keeps around it on every side
 TRIES = 200
 
 
-def missed_pick(ep: EpisodeRecord, step: int) -> tuple[tuple[float, float], tuple[float, float], int]:
-    """(pick, place, clockwise degrees) of a miss before action `step`: the pick on bare table in observation
-    `step`'s front segmentation, drawn from a generator of (episode, step)."""
-    rng = np.random.default_rng([stable_hash("retry"), stable_hash(ep.key), step])
+def missed_pick(ep: EpisodeRecord, step: int, miss: int = 0) -> tuple[tuple[float, float], tuple[float, float], int]:
+    """(pick, place, clockwise degrees) of miss `miss` (0: the first) before action `step`: the pick on bare table
+    in observation `step`'s front segmentation, drawn from a generator of (episode, step, miss)."""
+    rng = np.random.default_rng([stable_hash("retry"), stable_hash(ep.key), step, *([miss] if miss else [])])
     segm = ep.frames[step].segm_array()
     for _ in range(TRIES):
         x, y = rng.uniform(*X_BOUNDS), rng.uniform(*Y_BOUNDS)
@@ -55,18 +59,24 @@ def missed_pick(ep: EpisodeRecord, step: int) -> tuple[tuple[float, float], tupl
                        f"{TRIES} tries")
 
 
-def retry_samples(ep: EpisodeRecord, fmt: str, describer: Describer, answer: str = "multi") -> Iterator[Sample]:
-    """One retry sample per action of a suction episode (none for the spatula's), in format `fmt` (one of
-    RETRY_FORMATS), set RETRY_SETS[fmt]. `describer` is the episode's, shared with its main samples: the miss
-    leaves every observation as it was, so their detections are the same."""
+def retry_samples(ep: EpisodeRecord, fmt: str, describer: Describer, answer: str = "multi",
+                  image_order: str = "collection", max_history: int = 4, misses: int = 1) -> Iterator[Sample]:
+    """Per action of a suction episode (none for the spatula's), one retry sample with each count of misses
+    1 .. `misses`, in format `fmt` (one of RETRY_FORMATS; `image_order` and `max_history` as in its main samples),
+    set RETRY_SETS[fmt]. `describer` is the episode's, shared with its main samples: the misses leave every
+    observation as it was, so their detections are the same."""
     if fmt not in RETRY_FORMATS:
-        raise ConvertError(f"retry samples apply to {', '.join(RETRY_FORMATS)} (one image a request), not {fmt}")
+        raise ConvertError(f"retry samples apply to the main formats ({', '.join(RETRY_FORMATS)}), not {fmt}")
+    if misses < 1:
+        raise ConvertError(f"retry samples hold at least one miss (got {misses})")
     if ep.end_effector != "suction":
         return
     acts = episode_action_texts(ep)
     for i in range(len(acts)):
-        pick, place, turn = missed_pick(ep, i)
-        tried = [*acts[:i], written_action_text(pick, place, turn, ep.end_effector), *acts[i:]]
-        request = step_request(ep, fmt, i, tried, describer, history=tried[: i + 1])
-        yield Sample(f"{ep.key}_{i}_retry", RETRY_SETS[fmt], ep.task, ep.partition, ep.key, i, request.images,
-                     request.human, answer_text(tried, i + 1, answer))
+        missed = [written_action_text(*missed_pick(ep, i, m), ep.end_effector) for m in range(misses)]
+        for k in range(1, misses + 1):
+            tried = [*acts[:i], *missed[:k], *acts[i:]]
+            request = step_request(ep, fmt, i, tried, describer, image_order, max_history,
+                                   history=tried[: i + k], seen=[*range(i), *[i] * (k + 1)])
+            yield Sample(f"{ep.key}_{i}_retry{k if k > 1 else ''}", RETRY_SETS[fmt], ep.task, ep.partition, ep.key,
+                         i, request.images, request.human, answer_text(tried, i + k, answer))

@@ -22,7 +22,8 @@ from .perception import Perception
 from .scenes import Detections, Located, locate, scene_text
 from .templates import ACTION_FORMAT, HISTORY_PREFIX
 
-MAIN_FORMATS = ("d-inbc", "inbc", "litevlp-s", "litevlp-m")
+SINGLE_IMAGE_FORMATS = ("d-inbc", "inbc", "litevlp-s")  # one image a request: the current observation
+MAIN_FORMATS = (*SINGLE_IMAGE_FORMATS, "litevlp-m")
 IMAGE_ORDERS = ("collection", "interleaved")
 ANSWER_MODES = ("multi", "single")
 LITEVLP_OBSERVATION = "\nObservation before step {step}: "
@@ -151,14 +152,16 @@ def step_request(
     max_history: int = 4,
     with_detections: bool = False,
     history: list[str] | None = None,
+    seen: list[int] | None = None,
 ) -> StepRequest:
     """The request of action `step` of `ep` in format `fmt` (one of MAIN_FORMATS): the one function that writes
     the human turn and images of every training sample and of every step `vimagen eval` asks a policy.
 
     `acts` holds at least the texts of actions 0..step-1 (the history); `ep.frames` at least observations
-    0..step. `describer` locates the objects (and caches the episode's detections between steps). `history`,
-    single-image formats only, replaces the history `acts[:step]` (a retry sample's holds a miss more, see
-    converters.retries)."""
+    0..step. `describer` locates the objects (and caches the episode's detections between steps). `history`
+    replaces the history `acts[:step]` (a retry sample's holds misses more, see converters.retries); litevlp-m
+    then needs `seen`, the observation each of its steps was asked with and the current one last (indexes of
+    `ep.frames`, one more than `history`): a miss leaves the scene as it was, so an observation repeats."""
     action_format = ACTION_FORMAT[ep.end_effector]
     detections = describer.detections(step) if with_detections else None
     if fmt != "litevlp-m":
@@ -166,8 +169,11 @@ def step_request(
         head = "<image0>\n<task>" + prompt + "</task>\n" + action_format
         done = history_text(acts, step) if history is None else history_text(history, len(history))
         return StepRequest([frame_image(ep, step, "current")], head + done, detections)
-    if history is not None:
-        raise ValueError("litevlp-m shows an image of every earlier action: its history cannot be given apart")
+    if history is None:
+        history, seen = acts[:step], list(range(step + 1))
+    elif seen is None or len(seen) != len(history) + 1:
+        raise ValueError("litevlp-m shows the observation of every earlier step: a history given apart needs `seen`, "
+                         "one observation more than its steps")
 
     goals = goal_assets(ep)
     interleaved = image_order == "interleaved"
@@ -177,20 +183,21 @@ def step_request(
     def token(k: int) -> str:
         return f"<image{k}>\n" if interleaved else ""
 
-    history = list(range(max(0, step - max_history), step))
+    n = len(history)
+    shown = range(max(0, n - max_history), n)  # the earlier steps whose observation is an image
     images = (
         [asset_image(ep, a, "goal") for a in goals]
-        + [frame_image(ep, j, "history") for j in history]
-        + [frame_image(ep, step, "current")]
+        + [frame_image(ep, seen[j], "history") for j in shown]
+        + [frame_image(ep, seen[n], "current")]
     )
     k0 = len(goals)
     observed = "".join(
-        LITEVLP_OBSERVATION.format(step=j + 1) + token(k0 + n) + scene_text(list(describer.frame(j)))
-        for n, j in enumerate(history)
+        LITEVLP_OBSERVATION.format(step=j + 1) + token(k0 + m) + scene_text(list(describer.frame(seen[j])))
+        for m, j in enumerate(shown)
     )
-    observed += LITEVLP_CURRENT + token(len(images) - 1) + scene_text(list(describer.frame(step)))
+    observed += LITEVLP_CURRENT + token(len(images) - 1) + scene_text(list(describer.frame(seen[n])))
     prefix = "" if interleaved else "".join(f"<image{k}>\n" for k in range(len(images)))
-    return StepRequest(images, prefix + task + history_text(acts, step) + observed, detections)
+    return StepRequest(images, prefix + task + history_text(history, n) + observed, detections)
 
 
 def main_samples(

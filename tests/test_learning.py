@@ -277,6 +277,51 @@ def test_learn_benchmark_mix_trains_on_llara_s_one_to_one_mix(learn_loop, tmp_pa
     assert "(1:1 mix), grouped by length" in (work / "report.md").read_text()
 
 
+def test_learn_benchmark_litevlp_m_trains_with_history_images_and_moc(learn_loop, tmp_path):
+    """--format litevlp-m: the episodes converted to litevlp-m with retry samples of 1-2 misses, trained with MOC,
+    and every closed loop (during training and after) asked in litevlp-m, which the checkpoint records."""
+    learn, _, _ = learn_loop
+    work = tmp_path / "work"
+    learn.main(["--work", str(work), *TINY_LOOP, "--tasks", "follow_order", "--max-steps", "2", "--format",
+                "litevlp-m", "--retry-misses", "2"], runner=in_process)
+    meta = json.loads((work / "litevlp-m-retry" / "meta.json").read_text())
+    assert meta["options"]["format"] == "litevlp-m" and meta["options"]["retry_misses"] == 2
+    assert meta["sets"]["litevlp-m-retry"] == 2 * meta["sets"]["litevlp-m"] > 0
+    train = commands(work, "litevlp-train train")[0]
+    assert f"--data {work / 'litevlp-m-retry'} --data {work / 'aux-b'}" in train and " --moc " in train
+    assert "--sets litevlp-m obj_loc litevlp-m-retry --freeze_vision" in train and "--eval_format litevlp-m" in train
+    assert all("--format litevlp-m" in c for c in commands(work, "vimagen eval"))
+    trained_on = json.loads((work / "run" / "config.json").read_text())["vimagen_trained_on"]
+    assert trained_on["format"] == "litevlp-m" and trained_on["max_history"] == 4
+    for evaluation in ("eval-untrained", "eval-trained"):  # the untrained model records nothing: told the format
+        assert json.loads((work / evaluation / "eval.json").read_text())["config"]["format"] == "litevlp-m"
+    assert "MOC drop" in (work / "learn.log").read_text()
+    assert (work / "report.md").read_text().startswith("# Learning loop (litevlp-m, MOC on, tiny, 2 episodes")
+
+
+def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_running(learn_loop, tmp_path):
+    """--tasks long-horizon stands for the seven L1 tasks of VIMA's long-horizon groups, listed in the report; options
+    that do not go with the format are refused before any command runs."""
+    learn, _, _ = learn_loop
+    ran: list[list[str]] = []
+    work = tmp_path / "plan"
+    learn.main(["--work", str(work), "--tasks", "long-horizon", "--format", "litevlp-m", "--no-moc"],
+               runner=lambda argv, log: ran.append(argv) or 0)
+    seven = ("rearrange,rearrange_then_restore,follow_order,same_shape,manipulate_old_neighbor,"
+             "pick_in_order_then_restore,sweep_without_exceeding")
+    assert ran[0][:4] == ["vimagen", "generate", "--tasks", seven] and ran[0][5] == str(7 * 1000)
+    assert "--no-moc" in next(a for a in ran if a[1] == "train")
+    report = (work / "report.md").read_text()
+    assert f"Tasks: long-horizon = {seven.replace(',', ', ')}." in report and "litevlp-m, MOC off" in report
+    assert all(f"| {task} | 0.0 (n=0) |" in report for task in seven.split(","))  # a row per task (none was run)
+    for argv, message in ((["--format", "litevlp-m", "--sets", "d-inbc,obj_loc"], "--sets must hold litevlp-m"),
+                          (["--format", "litevlp-m", "--mix"], "does not go with --format litevlp-m"),
+                          (["--retry-misses", "0"], "--retry-misses must be >= 1")):
+        with pytest.raises(SystemExit, match=message):
+            learn.main(["--work", str(tmp_path / "refused"), *argv], runner=lambda argv, log: ran.append(argv) or 0)
+    assert not (tmp_path / "refused").exists() and len(ran) == 9  # those of the first run only
+
+
 def test_learn_benchmark_refuses_the_mix_with_retry_samples_before_running_anything(tmp_path):
     """Retry samples are on by default and the 1:1 mix has none: --mix alone is refused in one line naming the fix."""
     work = tmp_path / "work"

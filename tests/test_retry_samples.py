@@ -1,4 +1,8 @@
 """`vimagen convert --retry-samples`: the request after a missed pick, answered with the episode's own action."""
+import json
+import re
+from dataclasses import replace
+
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
@@ -63,8 +67,10 @@ def test_the_missed_pick_lands_on_bare_table_and_moves_nothing(small_dataset, wo
                 continue
             pick, place, turn = missed_pick(ep, 0)
             assert missed_pick(ep, 0) == (pick, place, turn)  # drawn from (episode, action): the same every time
-            col, row = int(pick[0] * 256), int(pick[1] * 128)
-            assert decode_png(ep.frames[0].segm)[row, col] == 1  # the table
+            for m in range(3):  # every miss of a retry sample with several: on the table, drawn apart
+                col, row = (int(v * n) for v, n in zip(missed_pick(ep, 0, m)[0], (256, 128)))
+                assert decode_png(ep.frames[0].segm)[row, col] == 1  # the table
+            assert len({missed_pick(ep, 0, m) for m in range(3)}) == 3
             miss = Action(image_to_position(*pick), image_to_position(*place), IDENTITY,
                           yaw_quaternion(np.radians(-turn)))
             assert "object" in action_text(miss, None, ep.end_effector)
@@ -85,9 +91,105 @@ def test_retry_conversions_are_the_same_bytes_and_refuse_other_options(converted
     assert other.exit_code == 2 and "retries" in other.output, other.output
 
 
-@pytest.mark.parametrize("args", [["--format", "litevlp-m"], ["--format", "aux-b"]])
-def test_retry_samples_apply_to_one_image_formats_only(small_dataset, tmp_path, args):
+def _shard_bytes(out):
+    return [f.read_bytes() for f in sorted(out.glob("*.parquet"))]
+
+
+@pytest.fixture(scope="module")
+def litevlp_m_retries(small_dataset, tmp_path_factory):
+    """small_dataset in litevlp-m with retry samples of 1-3 misses, converted twice, and d-inbc with the same."""
+    root = tmp_path_factory.mktemp("retry-m")
+    outs = {}
+    for name, fmt in (("m", "litevlp-m"), ("m-again", "litevlp-m"), ("d", "d-inbc")):
+        result = runner.invoke(app, ["convert", str(small_dataset), "--format", fmt, "--out", str(root / name),
+                                     "--workers", "1", "--retry-samples", "--retry-misses", "3"])
+        assert result.exit_code == 0, result.output
+        outs[name] = root / name
+    return outs
+
+
+def test_litevlp_m_retry_samples_repeat_the_missed_observation_in_the_history(litevlp_m_retries, litevlp_m):
+    """A miss leaves the scene as it was: after k misses before action i the history images are observations
+    0..i-1 and then i once per miss (the last max_history of them), the current image is observation i, and the
+    history text ends with the k misses."""
+    plain = {r["id"]: r for r in _rows(litevlp_m)}
+    rows = _rows(litevlp_m_retries["m"])
+    assert {r["id"]: r for r in rows if r["set"] == "litevlp-m"} == plain  # the main samples are untouched
+    retries = [r for r in rows if r["set"] == "litevlp-m-retry"]
+    suction = [r for r in plain.values() if r["task"] != "sweep_without_exceeding"]
+    assert len(retries) == 3 * len(suction) > 0
+    assert max(r["step"] for r in retries) >= 1  # follow_order's later actions: histories with actions and misses
+    for r in retries:
+        base, _, kind = r["id"].rpartition("_")
+        k, i, own = int(kind.removeprefix("retry") or 1), r["step"], plain[base]
+        episode = own["images"][-1]["path"].rsplit("/", 2)[0]
+        goals = [im["path"] for im, role in zip(own["images"], own["image_roles"]) if role == "goal"]
+        seen = [*range(i), *[i] * k][-4:]
+        assert [im["path"] for im in r["images"]] == goals + [f"{episode}/rgb_front/{t}.jpg" for t in [*seen, i]]
+        assert r["image_roles"] == ["goal"] * len(goals) + ["history"] * len(seen) + ["current"]
+        human, gpt = (c["value"] for c in r["conversations"])
+        own_human, own_gpt = (c["value"] for c in own["conversations"])
+        missed = re.findall(r"Step (\d+): (Pick up the object at [^\n]*)", human)[i:]
+        assert [int(n) for n, _ in missed] == list(range(i + 1, i + k + 1))
+        for _, text in missed:
+            first_step(text)  # written as an answer is: it parses
+        assert human.count("Observation before step") == len(seen) and "Current observation" in human
+        assert gpt.split("\n") == [f"Step {int(s.split(':')[0][5:]) + k}:{s.split(':', 1)[1]}"
+                                   for s in own_gpt.split("\n")]
+
+
+def test_litevlp_m_retry_request_is_what_eval_asks_after_the_misses(small_dataset):
+    """The sample is the request `vimagen eval` builds when the misses were executed and observation i came back
+    after each (eval's episode record, its frames the observations seen), text for text; here with 2 history
+    images, fewer than the steps before the current one."""
+    from converters.perception import Perception
+    from converters.retries import retry_samples
+    from converters.samples import Describer, step_request
+    from detectors import ExactDetector
+
+    checked = 0
+    for f in sorted(small_dataset.glob("*.parquet")):
+        for ep in read_episodes(f, frame_segm=True, asset_segm=True, asset_rgb=True):
+            describer = Describer(ep, Perception(ExactDetector()))
+            for sample in retry_samples(ep, "litevlp-m", describer, max_history=2, misses=3):
+                i, k = sample.step, int(sample.id.rpartition("_")[2].removeprefix("retry") or 1)
+                history = sample.human.split("You have finished: ", 1)[1]
+                acts = [a.split(": ", 1)[1] for a in re.findall(r"Step \d+: [^\n]*", history)][: i + k]
+                live = replace(ep, frames=[*ep.frames[:i], *[ep.frames[i]] * (k + 1)])
+                asked = step_request(live, "litevlp-m", i + k, acts, Describer(live, Perception(ExactDetector())),
+                                     max_history=2)
+                assert asked.human == sample.human
+                assert [im.data for im in asked.images] == [im.data for im in sample.images]
+                checked += 1
+    assert checked >= 10
+
+
+def test_retry_conversions_with_several_misses_are_the_same_bytes_and_keep_the_first_miss(litevlp_m_retries,
+                                                                                          converted):
+    assert _shard_bytes(litevlp_m_retries["m"]) == _shard_bytes(litevlp_m_retries["m-again"])
+    three = {r["id"]: r for r in _rows(litevlp_m_retries["d"])}
+    one = {r["id"]: r for r in _rows(converted["retry"])}
+    assert {i: r for i, r in three.items() if not i.endswith(("retry2", "retry3"))} == one  # 1 miss: as before
+    for i, r in one.items():
+        if r["set"] != "d-inbc-retry":
+            continue
+        humans = [three[i + suffix]["conversations"][0]["value"] for suffix in ("", "2", "3")]
+        assert humans[1].startswith(humans[0]) and humans[2].startswith(humans[1])  # each one miss more
+        misses = [h.rsplit("\n", 1)[-1].split(": ", 1)[1] for h in humans]
+        assert len(set(misses)) == 3  # each miss drawn apart
+    meta = json.loads((litevlp_m_retries["d"] / "meta.json").read_text())
+    assert meta["options"]["retry_misses"] == 3 and "retry_misses" not in json.loads(
+        (converted["retry"] / "meta.json").read_text())["options"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--format", "aux-b", "--retry-samples"], "--retry-samples applies to the main formats (d-inbc, inbc, "
+                                               "litevlp-s, litevlp-m) only"),
+    (["--format", "d-inbc", "--retry-misses", "2"], "--retry-misses must be >= 1 and goes with --retry-samples"),
+    (["--format", "d-inbc", "--retry-samples", "--retry-misses", "0"], "--retry-misses must be >= 1"),
+])
+def test_retry_samples_apply_to_the_main_formats_only(small_dataset, tmp_path, args, message):
     out = tmp_path / "bad"
-    result = runner.invoke(app, ["convert", str(small_dataset), *args, "--retry-samples", "--out", str(out)])
-    assert result.exit_code == 2 and "--retry-samples applies to d-inbc, inbc, litevlp-s only" in result.output
+    result = runner.invoke(app, ["convert", str(small_dataset), *args, "--out", str(out)])
+    assert result.exit_code == 2 and message in result.output
     assert len(result.output.strip().splitlines()) == 1 and not out.exists()
