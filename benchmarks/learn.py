@@ -117,6 +117,9 @@ class LearnOptions:
     """First L1 seed of the final evaluations."""
     max_tokens: int = 192
     """Longest answer generated in closed loop (an untrained model writes to the limit)."""
+    image_cache_mb: float = 0.0
+    """Keep the processed tiles of up to this many MB of images in memory while training (`litevlp-train train
+    --image_cache_mb`: each frame decoded and processed once; benchmarks/train_step.py); 0: off."""
     device: str = field(default="cpu", metadata={"choices": ("cpu", "cuda")})
     """Where the model trains and runs."""
     workers: int = 2
@@ -377,11 +380,10 @@ def evaluate(stages: Stages, o: LearnOptions, name: str, checkpoint: Path, out: 
                       "--out", str(out)])
 
 
-def train(stages: Stages, o: LearnOptions, work: Path, data: list[Path], model: Path) -> Path:
-    """Training from scratch into WORK/run, unless its final model exists."""
-    run = work / "run"
-    argv = ["litevlp-train", "train", *[a for d in data for a in ("--data", str(d))], "--model", str(model), "--out",
-            str(run), "--moc" if o.uses_moc else "--no-moc", "--sets", *o.train_sets, "--freeze_vision", "False",
+def trainer_options(o: LearnOptions, work: Path) -> list[str]:
+    """The `litevlp-train train` options after the data, model, output and MOC: the sets, the schedule, the
+    evaluation during training and the device (benchmarks/train_step.py times steps with these)."""
+    argv = ["--sets", *o.train_sets, "--freeze_vision", "False",
             "--max_steps", str(o.max_steps), "--time_budget_minutes", str(o.train_minutes),
             "--per_device_train_batch_size", str(o.batch), "--learning_rate", str(o.lr),
             "--warmup_steps", str(o.warmup), "--weight_decay", "0.01",
@@ -395,8 +397,18 @@ def train(stages: Stages, o: LearnOptions, work: Path, data: list[Path], model: 
     argv += ["--bf16", "True"] if o.device == "cuda" else ["--use_cpu", "True"]
     if o.group_by_length:
         argv += ["--train_sampling_strategy", "group_by_length"]
+    if o.image_cache_mb:
+        argv += ["--image_cache_mb", str(o.image_cache_mb)]
+    return argv
+
+
+def train(stages: Stages, o: LearnOptions, work: Path, data: list[Path], model: Path) -> Path:
+    """Training from scratch into WORK/run, unless its final model exists."""
+    run = work / "run"
     if not (run / "model.safetensors").exists():
-        stages.run("train", argv)
+        stages.run("train", ["litevlp-train", "train", *[a for d in data for a in ("--data", str(d))], "--model",
+                             str(model), "--out", str(run), "--moc" if o.uses_moc else "--no-moc",
+                             *trainer_options(o, work)])
     return run
 
 

@@ -108,12 +108,13 @@ class ChatEncoder:
         return full[len(prompt):].rstrip()
 
     def encode(
-        self, human: str, answer: str | None, images: Sequence[Image.Image], roles: Sequence[str]
+        self, human: str, answer: str | None, images: Sequence, roles: Sequence[str], tiled: bool = False
     ) -> Encoded:
         """The chat of one human turn and (for training) its answer. With `answer=None`, the prompt up to the
-        assistant's turn, as the policy feeds it to generation."""
+        assistant's turn, as the policy feeds it to generation. `tiled`: `images` are already each image's tiles
+        (`tiles`), in the sample's order."""
         text, ordered, roles = self._ordered(human, images, roles)
-        tiles = self.tiles(ordered)
+        tiles = list(ordered) if tiled else self.tiles(ordered)
         messages, prompt = self._prompt(text)
         ids, _ = self._ids(prompt, [t.shape[0] for t in tiles], 0)
         mask = [False] * len(ids)
@@ -242,13 +243,35 @@ def spread_over_tasks(rows, n: int) -> list[int]:
     return picks
 
 
-class ConversationDataset(torch.utils.data.Dataset):
-    """Map-style view of converted sets for the Trainer: each item is encoded when it is asked for."""
+class TileCache:
+    """Processed image tiles kept by their PNG bytes, up to `megabytes` (then images not yet kept are processed
+    each time): the sets of a run show the same frames again and again (each epoch; a retry sample, obj_loc and
+    D-inBC the same observation), and decoding and processing them was most of a step's data work
+    (benchmarks/train_step.py)."""
 
-    def __init__(self, rows, encoder: ChatEncoder, grounding=None):
+    def __init__(self, megabytes: float):
+        self.room = int(megabytes * 2**20)
+        self.tiles: dict[bytes, torch.Tensor] = {}
+
+    def __call__(self, encoder: ChatEncoder, cell: dict) -> torch.Tensor:
+        data = cell["bytes"]
+        if (tiles := self.tiles.get(data)) is None:
+            tiles = encoder.tiles(decode_images([cell]))[0]
+            if tiles.nbytes <= self.room:
+                self.tiles[data] = tiles
+                self.room -= tiles.nbytes
+        return tiles
+
+
+class ConversationDataset(torch.utils.data.Dataset):
+    """Map-style view of converted sets for the Trainer: each item is encoded when it is asked for; with
+    `image_cache_mb`, the processed tiles of up to that many megabytes of images are kept (`TileCache`)."""
+
+    def __init__(self, rows, encoder: ChatEncoder, grounding=None, image_cache_mb: float = 0):
         self.rows = rows
         self.encoder = encoder
         self.grounding = grounding  # a grounding.BoxIndex: image-token targets for described observations
+        self.tile_cache = TileCache(image_cache_mb) if image_cache_mb > 0 else None
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -256,7 +279,12 @@ class ConversationDataset(torch.utils.data.Dataset):
     def __getitem__(self, index: int) -> Encoded:
         row = self.rows[int(index)]
         human, answer = row_turns(row)
-        encoded = self.encoder.encode(human, answer, decode_images(row["images"]), row["image_roles"])
+        cells = row["images"]
+        if self.tile_cache is not None and all(isinstance(c, dict) for c in cells):
+            tiles = [self.tile_cache(self.encoder, c) for c in cells]
+            encoded = self.encoder.encode(human, answer, tiles, row["image_roles"], tiled=True)
+        else:
+            encoded = self.encoder.encode(human, answer, decode_images(cells), row["image_roles"])
         if self.grounding is not None:
             from .grounding import sample_targets
 

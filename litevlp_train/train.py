@@ -54,6 +54,9 @@ class DataArguments:
         default=None, metadata={"help": "Keep only these sets of the data (e.g. d-inbc obj_loc obj_det); default all."}
     )
     cache_dir: str | None = field(default=None, metadata={"help": "Where `datasets` keeps its Arrow cache."})
+    image_cache_mb: float = field(default=0.0, metadata={
+        "help": "Keep the processed tiles of up to this many MB of images in memory (each frame is decoded and "
+                "processed once, not at every use); 0: off."})
 
 
 @dataclass
@@ -315,7 +318,7 @@ def build(model_args: ModelArguments, data_args: DataArguments, training_args: T
         set_seed(training_args.seed)  # the adapters' random init: the same run again starts from the same weights
         model = apply_lora(model, model_args.lora_r, model_args.lora_alpha, model_args.lora_targets,
                            model_args.lora_dropout)
-    return model, encoder, ConversationDataset(rows, encoder, index), collator
+    return model, encoder, ConversationDataset(rows, encoder, index, data_args.image_cache_mb), collator
 
 
 def select_sets(rows, sets: list[str]):

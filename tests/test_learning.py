@@ -305,12 +305,13 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
     learn, _, _ = learn_loop
     ran: list[list[str]] = []
     work = tmp_path / "plan"
-    learn.main(["--work", str(work), "--tasks", "long-horizon", "--format", "litevlp-m", "--no-moc"],
-               runner=lambda argv, log: ran.append(argv) or 0)
+    learn.main(["--work", str(work), "--tasks", "long-horizon", "--format", "litevlp-m", "--no-moc",
+                "--image-cache-mb", "512"], runner=lambda argv, log: ran.append(argv) or 0)
     seven = ("rearrange,rearrange_then_restore,follow_order,same_shape,manipulate_old_neighbor,"
              "pick_in_order_then_restore,sweep_without_exceeding")
     assert ran[0][:4] == ["vimagen", "generate", "--tasks", seven] and ran[0][5] == str(7 * 1000)
-    assert "--no-moc" in next(a for a in ran if a[1] == "train")
+    train = " ".join(next(a for a in ran if a[1] == "train"))
+    assert "--no-moc" in train and "--image_cache_mb 512.0" in train
     report = (work / "report.md").read_text()
     assert f"Tasks: long-horizon = {seven.replace(',', ', ')}." in report and "litevlp-m, MOC off" in report
     assert all(f"| {task} | 0.0 (n=0) |" in report for task in seven.split(","))  # a row per task (none was run)
@@ -320,6 +321,29 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
         with pytest.raises(SystemExit, match=message):
             learn.main(["--work", str(tmp_path / "refused"), *argv], runner=lambda argv, log: ran.append(argv) or 0)
     assert not (tmp_path / "refused").exists() and len(ran) == 9  # those of the first run only
+
+
+def test_the_image_cache_gives_the_samples_the_uncached_path_gives(learn_loop):
+    """--image_cache_mb: each image's tiles processed once, kept by its PNG bytes, and the samples (ids, answer
+    mask, tiles, grounding targets) exactly those of the uncached path; past its room images are not kept."""
+    from litevlp_train.data import ConversationDataset, load_sets
+    from litevlp_train.grounding import BoxIndex
+
+    _, work, _ = learn_loop
+    rows = load_sets([work / "d-inbc-retry", work / "aux-b"])
+    encoder, index = ChatEncoder.from_pretrained(work / "model"), BoxIndex.from_rows(rows)
+    plain, cached = ConversationDataset(rows, encoder, index), ConversationDataset(rows, encoder, index, 64)
+    for _ in range(2):  # filled, then read from the cache
+        for i in range(len(rows)):
+            a, b = plain[i], cached[i]
+            assert (a.input_ids, a.answer_mask, a.roles, a.grounding) == (b.input_ids, b.answer_mask, b.roles,
+                                                                          b.grounding)
+            assert len(a.images) == len(b.images) and all(torch.equal(x, y) for x, y in zip(a.images, b.images))
+    frames = {c["bytes"] for c in rows["images"] for c in c}
+    assert len(cached.tile_cache.tiles) == len(frames) < sum(len(r) for r in rows["image_roles"])
+    tight = ConversationDataset(rows, encoder, index, 1.5 * plain[0].images[0].nbytes / 2**20)
+    tight[0], tight[1]
+    assert len(tight.tile_cache.tiles) == 1
 
 
 def test_learn_benchmark_refuses_the_mix_with_retry_samples_before_running_anything(tmp_path):
