@@ -92,8 +92,11 @@ def convert(
     retry_samples: bool = typer.Option(
         False,
         "--retry-samples",
-        help="d-inbc, inbc, litevlp-s: add, per suction action, the request after a missed pick (the miss in the "
-        "history, the same image), answered with that action (set <format>-retry).",
+        help="Main formats: add, per suction action, the request after a missed pick (the miss in the history, "
+        "the same observation), answered with that action (set <format>-retry).",
+    ),
+    retry_misses: int = typer.Option(
+        None, "--retry-misses", help="With --retry-samples: one retry sample per count of misses 1 .. N (default 1)."
     ),
 ) -> None:
     """Convert recorded episodes to a conversation dataset (Parquet shards with Features + meta.json)."""
@@ -112,7 +115,8 @@ def convert(
         workers = check_workers(workers)
         check_out_path(out)
         check_apart(out, [dataset])
-        options = _options(format, answer, image_order, max_history, mix, seed, noise, noise_on, retry_samples)
+        options = _options(format, answer, image_order, max_history, mix, seed, noise, noise_on, retry_samples,
+                           retry_misses)
     except (ConvertError, UsageError) as err:
         _fail(str(err))
     meta = _convert(dataset, out, options, workers, allow_partial, t0)
@@ -125,7 +129,7 @@ def convert(
 
 
 def _options(format: str, answer: str, image_order: str | None, max_history: int | None, mix: bool, seed: int,
-             noise: str | None, noise_on: str | None, retry_samples: bool):
+             noise: str | None, noise_on: str | None, retry_samples: bool, retry_misses: int | None):
     """The conversion's options, checked, the noise parsed once here. Raises ConvertError."""
     from detectors import NoiseError, parse_noise
 
@@ -136,7 +140,8 @@ def _options(format: str, answer: str, image_order: str | None, max_history: int
         spec = parse_noise(noise, noise_on) if noise or noise_on else None
     except NoiseError as err:
         raise ConvertError(str(err)) from None
-    options = ConvertOptions(format, answer, image_order, max_history, mix, seed, spec, retry_samples or None)
+    options = ConvertOptions(format, answer, image_order, max_history, mix, seed, spec, retry_samples or None,
+                             retry_misses)
     options.resolved()
     return options
 

@@ -33,7 +33,7 @@ from vimagen.writers import TEMP_NAME, write_json_atomic
 
 from .auxiliary import AUX_SETS, aux_samples
 from .episodes import ConvertError, DatasetError, check_actions, open_shard, read_episodes, shard_paths
-from .formats import ANSWER_MODES, D_INBC, IMAGE_ORDERS, INBC, LITEVLP_M, LITEVLP_S, MAIN_FORMATS
+from .formats import ANSWER_MODES, D_INBC, IMAGE_ORDERS, INBC, LITEVLP_M, LITEVLP_S, MAIN_FORMATS, SINGLE_IMAGE_FORMATS
 from .meta import KIND, ConversionMeta, read_json  # noqa: F401  (KIND re-exported)
 from .perception import Perception
 from .pool import pool_context, worker_init
@@ -62,8 +62,10 @@ class ConvertOptions:
         noise: main sets only: detector noise of the descriptions and which descriptions it degrades (`on`),
             parsed from the command line's "loc=0.5,drop=0.1" (detectors.parse_noise); draws seeded per
             (episode, image), so a noisy set is the same on every run. Text only in meta.json (`to_dict`).
-        retries: d-inbc, inbc, litevlp-s only: add one retry sample per suction action (converters.retries), in
-            the set "<format>-retry". None when off, so conversions made before it resume.
+        retries: main sets only: add retry samples, the requests after missed picks (converters.retries), in the
+            set "<format>-retry". None when off, so conversions made before it resume.
+        retry_misses: with retries: per suction action, one retry sample with each count of misses 1 .. this.
+            None for 1, so conversions made before it resume.
     """
 
     format: str
@@ -74,6 +76,7 @@ class ConvertOptions:
     seed: int = 0
     noise: NoiseSpec | None = None
     retries: bool | None = None
+    retry_misses: int | None = None
 
     def resolved(self) -> ConvertOptions:
         """Checked options with the format's defaults filled in. Raises ConvertError."""
@@ -107,10 +110,12 @@ class ConvertOptions:
             # No level: no noise. Levels that are all 0 keep their text, and `on` only matters when active.
             noise = None if not noise.levels else noise if noise.active else NoiseSpec(noise.levels)
         if self.retries and self.format not in RETRY_FORMATS:
-            raise ConvertError(f"--retry-samples applies to {', '.join(RETRY_FORMATS)} only (a request of "
-                               f"{self.format} is not one image)")
+            raise ConvertError(f"--retry-samples applies to the main formats ({', '.join(RETRY_FORMATS)}) only")
+        if self.retry_misses is not None and not (self.retries and self.retry_misses >= 1):
+            raise ConvertError(f"--retry-misses must be >= 1 and goes with --retry-samples (got {self.retry_misses})")
         return ConvertOptions(self.format, self.answer, image_order, max_history, self.mix, self.seed, noise,
-                              True if self.retries else None)
+                              True if self.retries else None,
+                              self.retry_misses if self.retries and self.retry_misses != 1 else None)
 
     def perception(self) -> Perception:
         """The detector of every description: exact boxes, with the options' noise."""
@@ -128,7 +133,7 @@ class ConvertOptions:
 
 def _reads(options: ConvertOptions) -> dict:
     """Which optional columns the format needs."""
-    if options.format in (INBC, D_INBC, LITEVLP_S):  # retry samples read the frames' segmentation
+    if options.format in SINGLE_IMAGE_FORMATS:  # retry samples read the frames' segmentation
         return {"asset_segm": options.format != INBC, "frame_segm": bool(options.retries)}
     return {"asset_segm": True, "asset_rgb": True, "frame_segm": True}
 
@@ -161,7 +166,9 @@ def convert_shard(shard: Path, out: Path, options: ConvertOptions) -> dict[str, 
                     )
                 )
                 if options.retries:
-                    write(retry_samples(ep, options.format, describer, options.answer))
+                    write(retry_samples(ep, options.format, describer, options.answer,
+                                        options.image_order or "collection", options.max_history or 0,
+                                        options.retry_misses or 1))
         elif not options.mix:
             for ep in episodes:
                 for samples in aux_samples(ep, AUX_SETS[options.format], detector, options.seed).values():

@@ -193,62 +193,157 @@ def test_eval_first_seed_moves_the_seed_block(tmp_path):
     assert not (tmp_path / "bad").exists()
 
 
-def test_learn_benchmark_runs_the_whole_loop_on_the_tiny_preset(tmp_path):
-    work = tmp_path / "work"
-    cmd = [sys.executable, str(ROOT / "benchmarks" / "learn.py"), "--work", str(work), "--tasks", "rotate",
-           "--episodes-per-task", "2", "--preset", "tiny", "--max-steps", "4", "--batch", "2", "--eval-every", "2",
-           "--eval-episodes", "1", "--loop-episodes", "1", "--workers", "1", "--sets", "d-inbc,obj_loc"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+def in_process(argv: list[str], log) -> int:
+    """A stage of benchmarks/learn.py run in this process, through the CLI app of its command (the loop's own runner
+    starts a process per stage, each importing torch and transformers again); its output goes to the loop's log."""
+    import traceback
+
+    from vimagen.cli import app as vimagen_app
+
+    result = CliRunner().invoke({"vimagen": vimagen_app, "litevlp-train": app}[argv[0]], argv[1:])
+    log.write(result.output)
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        log.write("".join(traceback.format_exception(*result.exc_info)))
+    return result.exit_code
+
+
+def commands(work: Path, prefix: str) -> list[str]:
+    return [ln for ln in (work / "learn.log").read_text().splitlines() if ln.startswith("$ " + prefix)]
+
+
+TINY_LOOP = ["--tasks", "rotate", "--episodes-per-task", "2", "--preset", "tiny", "--batch", "2", "--eval-every", "2",
+             "--eval-episodes", "1", "--loop-episodes", "1", "--workers", "1"]
+
+
+@pytest.fixture(scope="module")
+def learn_loop(tmp_path_factory):
+    """benchmarks/learn.py on the tiny preset, its stages in this process: D-inBC with its retry samples (the
+    default) and aux-b's obj_loc. Returns the module, the work directory and the arguments."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import learn
+
+    work = tmp_path_factory.mktemp("loop") / "work"
+    argv = ["--work", str(work), *TINY_LOOP, "--max-steps", "4", "--sets", "d-inbc,obj_loc"]
+    learn.main(argv, runner=in_process)
+    return learn, work, argv
+
+
+def test_learn_benchmark_runs_the_whole_loop_on_the_tiny_preset(learn_loop, capsys):
+    learn, work, argv = learn_loop
     report = (work / "report.md").read_text()
     assert "| rotate |" in report and "| **mean** |" in report and "| train |" in report
     clock = re.search(r"Training clock over every invocation .*: (\d+) s \((\d+\.\d) min of 90\)", report)
     assert clock and float(clock[2]) < 15, report[-400:]
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from learn import trained_seconds
-
-    assert 0 < trained_seconds(work / "run") < 900  # the final model's state holds the clock as training ended
+    assert 0 < learn.trained_seconds(work / "run") < 900  # the final model's state holds the clock as training ended
     data = json.loads((work / "report.json").read_text())
     assert data["trained"]["rotate"]["n"] == 1 and [r["step"] for r in data["curve"]] == [2, 4]
-    # Resumable: the same command again reruns nothing and prints the same table.
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
-    assert again.returncode == 0 and "| rotate |" in again.stdout
+    # Resumable: the same command again makes no model and trains nothing, and prints the same table.
+    capsys.readouterr()
+    learn.main(argv, runner=in_process)
+    assert "| rotate |" in capsys.readouterr().out
+    assert len(commands(work, "litevlp-train make-model")) == len(commands(work, "litevlp-train train")) == 1
+    assert len(commands(work, "vimagen eval")) == 4  # each evaluation again, which finds nothing left to do
 
 
-def test_learn_benchmark_mix_trains_on_llara_s_one_to_one_mix(tmp_path):
+def test_learn_benchmark_retry_samples_train_on_their_set(learn_loop):
+    """Retry samples (the default): D-inBC is converted with its retry samples, and the trainer is told their set."""
+    _, work, _ = learn_loop
+    meta = json.loads((work / "d-inbc-retry" / "meta.json").read_text())
+    assert meta["options"]["retries"] is True and meta["sets"] == {"d-inbc": 2, "d-inbc-retry": 2}
+    train = commands(work, "litevlp-train train")[0]
+    assert f"--data {work / 'd-inbc-retry'} --data {work / 'aux-b'}" in train
+    assert "--sets d-inbc obj_loc d-inbc-retry --freeze_vision" in train
+    assert "retry samples" in (work / "report.md").read_text()
+
+
+def test_learn_benchmark_mix_trains_on_llara_s_one_to_one_mix(learn_loop, tmp_path):
     """--mix: aux-b converted with --mix (D-inBC plus each auxiliary set capped at its count) is the only training
     data, so D-inBC is not counted twice and no separate d-inbc conversion is made."""
+    import shutil
+
     import pyarrow.parquet as pq
 
+    learn, loop_work, _ = learn_loop
     work = tmp_path / "work"
-    cmd = [sys.executable, str(ROOT / "benchmarks" / "learn.py"), "--work", str(work), "--tasks", "rotate",
-           "--episodes-per-task", "2", "--preset", "tiny", "--max-steps", "2", "--batch", "2", "--eval-every", "2",
-           "--eval-episodes", "1", "--loop-episodes", "1", "--workers", "1", "--sets", "d-inbc,obj_loc", "--mix",
-           "--group-by-length", "--no-retry-samples"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    for episodes in ("episodes", "held-out-episodes"):  # the same generation: `vimagen generate` finds it complete
+        shutil.copytree(loop_work / episodes, work / episodes)
+    learn.main(["--work", str(work), *TINY_LOOP, "--max-steps", "2", "--sets", "d-inbc,obj_loc", "--mix",
+                "--group-by-length", "--no-retry-samples"], runner=in_process)
     assert not (work / "d-inbc").exists()
     sets = [s for f in sorted((work / "aux-b-mix").glob("*.parquet")) for s in pq.read_table(f)["set"].to_pylist()]
     assert sets.count("obj_loc") <= sets.count("d-inbc") == 2
-    train = next(ln for ln in (work / "learn.log").read_text().splitlines() if ln.startswith("$ litevlp-train train"))
+    train = commands(work, "litevlp-train train")[0]
     assert f"--data {work / 'aux-b-mix'} --model" in train and "--train_sampling_strategy group_by_length" in train
     assert "(1:1 mix), grouped by length" in (work / "report.md").read_text()
 
 
-def test_learn_benchmark_retry_samples_train_on_their_set(tmp_path):
-    """--retry-samples: D-inBC is converted with its retry samples, and the trainer is told their set."""
+def test_learn_benchmark_litevlp_m_trains_with_history_images_and_moc(learn_loop, tmp_path):
+    """--format litevlp-m: the episodes converted to litevlp-m with retry samples of 1-2 misses, trained with MOC,
+    and every closed loop (during training and after) asked in litevlp-m, which the checkpoint records."""
+    learn, _, _ = learn_loop
     work = tmp_path / "work"
-    cmd = [sys.executable, str(ROOT / "benchmarks" / "learn.py"), "--work", str(work), "--tasks", "rotate",
-           "--episodes-per-task", "2", "--preset", "tiny", "--max-steps", "2", "--batch", "2", "--eval-every", "2",
-           "--eval-episodes", "1", "--loop-episodes", "1", "--workers", "1", "--sets", "d-inbc", "--retry-samples"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
-    meta = json.loads((work / "d-inbc-retry" / "meta.json").read_text())
-    assert meta["options"]["retries"] is True and meta["sets"] == {"d-inbc": 2, "d-inbc-retry": 2}
-    train = next(ln for ln in (work / "learn.log").read_text().splitlines() if ln.startswith("$ litevlp-train train"))
-    assert f"--data {work / 'd-inbc-retry'} --data {work / 'aux-b'}" in train
-    assert "--sets d-inbc d-inbc-retry --freeze_vision" in train
-    assert "retry samples" in (work / "report.md").read_text()
+    learn.main(["--work", str(work), *TINY_LOOP, "--tasks", "follow_order", "--max-steps", "2", "--format",
+                "litevlp-m", "--retry-misses", "2"], runner=in_process)
+    meta = json.loads((work / "litevlp-m-retry" / "meta.json").read_text())
+    assert meta["options"]["format"] == "litevlp-m" and meta["options"]["retry_misses"] == 2
+    assert meta["sets"]["litevlp-m-retry"] == 2 * meta["sets"]["litevlp-m"] > 0
+    train = commands(work, "litevlp-train train")[0]
+    assert f"--data {work / 'litevlp-m-retry'} --data {work / 'aux-b'}" in train and " --moc " in train
+    assert "--sets litevlp-m obj_loc litevlp-m-retry --freeze_vision" in train and "--eval_format litevlp-m" in train
+    assert all("--format litevlp-m" in c for c in commands(work, "vimagen eval"))
+    trained_on = json.loads((work / "run" / "config.json").read_text())["vimagen_trained_on"]
+    assert trained_on["format"] == "litevlp-m" and trained_on["max_history"] == 4
+    for evaluation in ("eval-untrained", "eval-trained"):  # the untrained model records nothing: told the format
+        assert json.loads((work / evaluation / "eval.json").read_text())["config"]["format"] == "litevlp-m"
+    assert "MOC drop" in (work / "learn.log").read_text()
+    assert (work / "report.md").read_text().startswith("# Learning loop (litevlp-m, MOC on, tiny, 2 episodes")
+
+
+def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_running(learn_loop, tmp_path):
+    """--tasks long-horizon stands for the seven L1 tasks of VIMA's long-horizon groups, listed in the report; options
+    that do not go with the format are refused before any command runs."""
+    learn, _, _ = learn_loop
+    ran: list[list[str]] = []
+    work = tmp_path / "plan"
+    learn.main(["--work", str(work), "--tasks", "long-horizon", "--format", "litevlp-m", "--no-moc",
+                "--image-cache-mb", "512"], runner=lambda argv, log: ran.append(argv) or 0)
+    seven = ("rearrange,rearrange_then_restore,follow_order,same_shape,manipulate_old_neighbor,"
+             "pick_in_order_then_restore,sweep_without_exceeding")
+    assert ran[0][:4] == ["vimagen", "generate", "--tasks", seven] and ran[0][5] == str(7 * 1000)
+    train = " ".join(next(a for a in ran if a[1] == "train"))
+    assert "--no-moc" in train and "--image_cache_mb 512.0" in train
+    report = (work / "report.md").read_text()
+    assert f"Tasks: long-horizon = {seven.replace(',', ', ')}." in report and "litevlp-m, MOC off" in report
+    assert all(f"| {task} | 0.0 (n=0) |" in report for task in seven.split(","))  # a row per task (none was run)
+    for argv, message in ((["--format", "litevlp-m", "--sets", "d-inbc,obj_loc"], "--sets must hold litevlp-m"),
+                          (["--format", "litevlp-m", "--mix"], "does not go with --format litevlp-m"),
+                          (["--retry-misses", "0"], "--retry-misses must be >= 1")):
+        with pytest.raises(SystemExit, match=message):
+            learn.main(["--work", str(tmp_path / "refused"), *argv], runner=lambda argv, log: ran.append(argv) or 0)
+    assert not (tmp_path / "refused").exists() and len(ran) == 9  # those of the first run only
+
+
+def test_the_image_cache_gives_the_samples_the_uncached_path_gives(learn_loop):
+    """--image_cache_mb: each image's tiles processed once, kept by its PNG bytes, and the samples (ids, answer
+    mask, tiles, grounding targets) exactly those of the uncached path; past its room images are not kept."""
+    from litevlp_train.data import ConversationDataset, load_sets
+    from litevlp_train.grounding import BoxIndex
+
+    _, work, _ = learn_loop
+    rows = load_sets([work / "d-inbc-retry", work / "aux-b"])
+    encoder, index = ChatEncoder.from_pretrained(work / "model"), BoxIndex.from_rows(rows)
+    plain, cached = ConversationDataset(rows, encoder, index), ConversationDataset(rows, encoder, index, 64)
+    for _ in range(2):  # filled, then read from the cache
+        for i in range(len(rows)):
+            a, b = plain[i], cached[i]
+            assert (a.input_ids, a.answer_mask, a.roles, a.grounding) == (b.input_ids, b.answer_mask, b.roles,
+                                                                          b.grounding)
+            assert len(a.images) == len(b.images) and all(torch.equal(x, y) for x, y in zip(a.images, b.images))
+    frames = {c["bytes"] for c in rows["images"] for c in c}
+    assert len(cached.tile_cache.tiles) == len(frames) < sum(len(r) for r in rows["image_roles"])
+    tight = ConversationDataset(rows, encoder, index, 1.5 * plain[0].images[0].nbytes / 2**20)
+    tight[0], tight[1]
+    assert len(tight.tile_cache.tiles) == 1
 
 
 def test_learn_benchmark_refuses_the_mix_with_retry_samples_before_running_anything(tmp_path):
