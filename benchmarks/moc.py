@@ -50,11 +50,17 @@ def main(argv: list[str] | None = None) -> None:
     from rich.console import Console
 
     from litevlp_train import moc
-    from litevlp_train.data import ChatEncoder, ConversationDataset, DataError, load_sets, spread_over_tasks
+    from litevlp_train.data import (
+        ChatEncoder,
+        ConversationDataset,
+        DataError,
+        load_sets,
+        make_collator,
+        spread_over_tasks,
+    )
     from litevlp_train.model import freeze_vision, load_model
     from litevlp_train.stats import moc_stats, stats_table
     from litevlp_train.tiny import make_tiny
-    from litevlp_train.train import make_collator
 
     if args.threads:
         torch.set_num_threads(args.threads)

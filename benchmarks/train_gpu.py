@@ -138,10 +138,16 @@ def main(argv: list[str] | None = None) -> None:
     from rich.console import Console
 
     from litevlp_train import moc
-    from litevlp_train.data import ChatEncoder, ConversationDataset, DataError, load_sets, spread_over_tasks
+    from litevlp_train.data import (
+        ChatEncoder,
+        ConversationDataset,
+        DataError,
+        load_sets,
+        make_collator,
+        spread_over_tasks,
+    )
     from litevlp_train.model import LiteVLPForConditionalGeneration, freeze_vision
     from litevlp_train.tiny import build_tokenizer, image_processor, set_corpus, template_corpus, tiny_config
-    from litevlp_train.train import make_collator
 
     if args.threads:
         torch.set_num_threads(args.threads)

@@ -6,6 +6,8 @@
   success, parse failures, and, for the first action, the pick's distance to the oracle's pick (the asked object's
   position), the share of picks within `near` metres of it, and the spread of the predicted picks.
 - `TimeBudget`: stops training (a final model is still written) when the wall-clock budget is spent.
+- `ProgressLine` (the rich progress bar and a line per log), `SaveProcessor` (every checkpoint a complete native
+  one) and `StartClock` (the first tokens/s figure counts from the first step): what every run adds.
 
 Each figure is an `eval_*` key of the log, so `trainer_state.json` keeps the learning curve.
 """
@@ -16,12 +18,14 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 from transformers import TrainerCallback
 from transformers.trainer_callback import ExportableState
 
 from .data import IGNORE_INDEX, ChatEncoder, Encoded
+from .trained_on import TrainedOn
 
 
 def coordinate_mask(tokens: Sequence[str]) -> list[bool]:
@@ -253,3 +257,101 @@ class TimeBudget(TrainerCallback, ExportableState):
         if self.t0 is not None and self.elapsed() > self.seconds:
             control.should_training_stop = True
             control.should_save = True
+
+
+def log_console():
+    """stdout as rich sees it, but a log file or a pipe gets whole lines (rich would wrap them at 80 columns)."""
+    import sys
+
+    from rich.console import Console
+
+    from vimagen.cliutil import LOG_WIDTH
+
+    return Console() if sys.stdout.isatty() else Console(width=LOG_WIDTH, soft_wrap=True)
+
+
+class ProgressLine(TrainerCallback):
+    """A rich progress bar with loss, learning rate, tokens/s and MOC's drop rate (the figures `LiteVLPTrainer.log`
+    adds), on the main process."""
+
+    def __init__(self, moc_enabled: bool = True):
+        self.moc_enabled = moc_enabled
+        self.progress = None
+        self.task = None
+
+    def on_train_begin(self, args, state, control, **kwargs):
+        if not state.is_world_process_zero:
+            return
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        self.progress = Progress(
+            TextColumn("[bold]train"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total}"),
+            TextColumn("{task.fields[line]}"),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            console=log_console(),
+        )
+        self.progress.start()
+        self.task = self.progress.add_task("train", total=state.max_steps, completed=state.global_step, line="")
+
+    def on_step_end(self, args, state, control, **kwargs):
+        if self.progress is not None:
+            self.progress.update(self.task, completed=state.global_step)
+
+    def on_log(self, args, state, control, logs=None, **kwargs):
+        if self.progress is None or not logs:
+            return
+        parts = [f"epoch {state.epoch or 0:.2f}"]
+        if "loss" in logs:
+            parts.append(f"loss {logs['loss']:.4f}")
+        if "learning_rate" in logs:
+            parts.append(f"lr {logs['learning_rate']:.2e}")
+        if "tokens_per_second" in logs:
+            parts.append(f"{logs['tokens_per_second']:,.0f} tok/s")
+        if not self.moc_enabled:
+            parts.append("MOC off")
+        elif "moc_drop_rate" in logs:
+            parts.append(f"MOC drop {logs['moc_drop_rate']:.1%}")
+        if "train_loss" in logs:
+            parts.append(f"train loss {logs['train_loss']:.4f}")
+        parts += [f"{k[5:]} {v:.3g}" for k, v in logs.items() if k.startswith("eval_") and isinstance(v, float)]
+        line = " · ".join(parts)
+        self.progress.update(self.task, line=line)
+        self.progress.console.print(f"[dim]{time.strftime('%H:%M:%S')}[/dim] step {state.global_step}: {line}")
+
+    def on_train_end(self, args, state, control, **kwargs):
+        if self.progress is not None:
+            self.progress.stop()
+            self.progress = None
+
+
+class SaveProcessor(TrainerCallback):
+    """Every checkpoint gets the image processor and processor_config.json next to the tokenizer, so that it is a
+    complete native checkpoint by itself."""
+
+    def __init__(self, encoder: ChatEncoder, record: TrainedOn | None = None):
+        self.encoder = encoder
+        self.record = record  # a LoRA run's (its adapter directories have no model config.json)
+
+    def on_save(self, args, state, control, **kwargs):
+        if state.is_world_process_zero:
+            from .tiny import save_processor
+
+            ckpt = Path(args.output_dir) / f"checkpoint-{state.global_step}"
+            if ckpt.is_dir():
+                enc = self.encoder
+                save_processor(ckpt, enc.tokenizer, enc.image_processor, enc.image_seq_length)
+                if self.record is not None:
+                    self.record.write(ckpt)
+
+
+class StartClock(TrainerCallback):
+    """Marks the start of training for the first tokens/s figure (`LiteVLPTrainer.start_figures`)."""
+
+    def __init__(self, trainer):
+        self.trainer = trainer
+
+    def on_train_begin(self, args, state, control, **kwargs):
+        self.trainer.start_figures()

@@ -322,3 +322,10 @@ class Collator:
                 [t for f, k in zip(features, keeps) for t in (f.grounding or [(IGNORE_INDEX, IGNORE_INDEX)] * k.numel())],
                 dtype=torch.long)  # (image tokens, 2)
         return out
+
+
+def make_collator(model, encoder: ChatEncoder, config: moc.MOCConfig, side: str = "right") -> Collator:
+    """The collator of a model (its MOC block) and its encoder; `side` "left" pads prompts for generation."""
+    return Collator(
+        encoder.tokenizer.pad_token_id, encoder.context_id, model.moc_block, config, encoder.image_seq_length, side
+    )

@@ -9,9 +9,8 @@ import torch
 from PIL import Image
 
 from . import moc
-from .data import ChatEncoder
+from .data import ChatEncoder, make_collator
 from .model import ModelError, check_native, load_model
-from .train import make_collator
 
 
 class LiteVLPPolicy:

@@ -13,13 +13,22 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from transformers import Trainer, TrainerCallback, TrainingArguments
+from transformers import Trainer, TrainingArguments
 from transformers.trainer_callback import PrinterCallback, ProgressCallback
 
-from .data import ChatEncoder, Collator, ConversationDataset, DataError, load_sets
+from .callbacks import (
+    ClosedLoop,
+    EvalDuringTraining,
+    HeldOutMetrics,
+    ProgressLine,
+    SaveProcessor,
+    StartClock,
+    TimeBudget,
+)
+from .data import ChatEncoder, ConversationDataset, DataError, load_sets, make_collator
 from .lora import DEFAULT_TARGETS as LORA_TARGETS
 from .moc import DEFAULT_EPS, MOCConfig
-from .model import LiteVLPForConditionalGeneration, freeze_vision, load_model
+from .model import freeze_vision, load_model
 from .trained_on import CONFIG_KEY, TrainedOn
 
 
@@ -101,94 +110,6 @@ class LiteVLPTrainingArguments(TrainingArguments):
     disable_tqdm: bool = True  # the rich progress line replaces tqdm
 
 
-def log_console():
-    """stdout as rich sees it, but a log file or a pipe gets whole lines (rich would wrap them at 80 columns)."""
-    import sys
-
-    from rich.console import Console
-
-    from vimagen.cliutil import LOG_WIDTH
-
-    return Console() if sys.stdout.isatty() else Console(width=LOG_WIDTH, soft_wrap=True)
-
-
-class ProgressLine(TrainerCallback):
-    """A rich progress bar with loss, learning rate, tokens/s and MOC's drop rate (the figures `LiteVLPTrainer.log`
-    adds), on the main process."""
-
-    def __init__(self, moc_enabled: bool = True):
-        self.moc_enabled = moc_enabled
-        self.progress = None
-        self.task = None
-
-    def on_train_begin(self, args, state, control, **kwargs):
-        if not state.is_world_process_zero:
-            return
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-        self.progress = Progress(
-            TextColumn("[bold]train"),
-            BarColumn(),
-            TextColumn("{task.completed}/{task.total}"),
-            TextColumn("{task.fields[line]}"),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            console=log_console(),
-        )
-        self.progress.start()
-        self.task = self.progress.add_task("train", total=state.max_steps, completed=state.global_step, line="")
-
-    def on_step_end(self, args, state, control, **kwargs):
-        if self.progress is not None:
-            self.progress.update(self.task, completed=state.global_step)
-
-    def on_log(self, args, state, control, logs=None, **kwargs):
-        if self.progress is None or not logs:
-            return
-        parts = [f"epoch {state.epoch or 0:.2f}"]
-        if "loss" in logs:
-            parts.append(f"loss {logs['loss']:.4f}")
-        if "learning_rate" in logs:
-            parts.append(f"lr {logs['learning_rate']:.2e}")
-        if "tokens_per_second" in logs:
-            parts.append(f"{logs['tokens_per_second']:,.0f} tok/s")
-        if not self.moc_enabled:
-            parts.append("MOC off")
-        elif "moc_drop_rate" in logs:
-            parts.append(f"MOC drop {logs['moc_drop_rate']:.1%}")
-        if "train_loss" in logs:
-            parts.append(f"train loss {logs['train_loss']:.4f}")
-        parts += [f"{k[5:]} {v:.3g}" for k, v in logs.items() if k.startswith("eval_") and isinstance(v, float)]
-        line = " · ".join(parts)
-        self.progress.update(self.task, line=line)
-        self.progress.console.print(f"[dim]{time.strftime('%H:%M:%S')}[/dim] step {state.global_step}: {line}")
-
-    def on_train_end(self, args, state, control, **kwargs):
-        if self.progress is not None:
-            self.progress.stop()
-            self.progress = None
-
-
-class SaveProcessor(TrainerCallback):
-    """Every checkpoint gets the image processor and processor_config.json next to the tokenizer, so that it is a
-    complete native checkpoint by itself."""
-
-    def __init__(self, encoder: ChatEncoder, record: TrainedOn | None = None):
-        self.encoder = encoder
-        self.record = record  # a LoRA run's (its adapter directories have no model config.json)
-
-    def on_save(self, args, state, control, **kwargs):
-        if state.is_world_process_zero:
-            from .tiny import save_processor
-
-            ckpt = Path(args.output_dir) / f"checkpoint-{state.global_step}"
-            if ckpt.is_dir():
-                enc = self.encoder
-                save_processor(ckpt, enc.tokenizer, enc.image_processor, enc.image_seq_length)
-                if self.record is not None:
-                    self.record.write(ckpt)
-
-
 class LiteVLPTrainer(Trainer):
     """The Trainer, resuming through `from_pretrained`: transformers 5 writes checkpoints with its own key renaming
     (model.language_model.model.*), which the Trainer's plain `load_state_dict` on resume does not undo, so the
@@ -202,6 +123,12 @@ class LiteVLPTrainer(Trainer):
         loaded = type(target).from_pretrained(resume_from_checkpoint, dtype=dtype)
         target.load_state_dict(loaded.state_dict(), strict=True)
 
+    def start_figures(self) -> None:
+        """Count the first tokens/s figure from now: called when training begins (`callbacks.StartClock`), so the
+        time spent building the model and the data is not counted."""
+        stats = getattr(unwrap(self.model), "moc_stats", None)
+        if stats is not None:
+            self._figures_since = (time.perf_counter(), [stats["tokens"], stats["image_tokens"], stats["kept_tokens"]])
 
     def log(self, logs: dict[str, float], start_time: float | None = None) -> None:
         """Adds, since the last log: `tokens_per_second` (real tokens the LLM saw, after MOC, all processes),
@@ -245,19 +172,6 @@ class LiteVLPTrainer(Trainer):
                 self.args.train_batch_size * self.args.gradient_accumulation_steps, lengths=dataset.lengths()
             )
         return super()._get_train_sampler(train_dataset)
-
-
-class StartClock(TrainerCallback):
-    """Marks the start of training for the first tokens/s figure."""
-
-    def __init__(self, trainer: LiteVLPTrainer):
-        self.trainer = trainer
-
-    def on_train_begin(self, args, state, control, **kwargs):
-        stats = getattr(unwrap(self.trainer.model), "moc_stats", None)
-        if stats is not None:
-            self.trainer._figures_since = (time.perf_counter(), [stats["tokens"], stats["image_tokens"],
-                                                                 stats["kept_tokens"]])
 
 
 def unwrap(model):
@@ -329,19 +243,11 @@ def select_sets(rows, sets: list[str]):
     return rows.filter(lambda name: name in wanted, input_columns="set")
 
 
-def make_collator(model: LiteVLPForConditionalGeneration, encoder: ChatEncoder, config: MOCConfig, side="right"):
-    return Collator(
-        encoder.tokenizer.pad_token_id, encoder.context_id, model.moc_block, config, encoder.image_seq_length, side
-    )
-
-
 def eval_callback(eval_args: EvalArguments, model, encoder: ChatEncoder, model_args: ModelArguments,
                   data_args: DataArguments):
     """The evaluation-during-training callback the options ask for (None when they ask for none)."""
     if not eval_args.eval_every or not (eval_args.eval_tasks or eval_args.held_out):
         return None
-    from .callbacks import ClosedLoop, EvalDuringTraining, HeldOutMetrics
-
     held_out = None
     if eval_args.held_out:
         rows = load_sets(eval_args.held_out)
@@ -391,8 +297,6 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
     if during is not None:
         trainer.add_callback(during.attach(trainer))
     if eval_args.time_budget_minutes is not None:
-        from .callbacks import TimeBudget
-
         trainer.add_callback(TimeBudget(eval_args.time_budget_minutes))
     trainer.train(resume_from_checkpoint=last_checkpoint(out))
     save_final(trainer, encoder, out)

@@ -20,11 +20,12 @@ from litevlp_train.data import (
     DataError,
     decode_images,
     load_sets,
+    make_collator,
     prompt_order,
     row_turns,
 )
 from litevlp_train.model import LiteVLPForConditionalGeneration, ModelError, freeze_vision, load_model
-from litevlp_train.train import make_collator, parse, train
+from litevlp_train.train import parse, train
 
 
 @pytest.fixture(scope="module")

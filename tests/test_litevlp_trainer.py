@@ -71,9 +71,9 @@ def test_moc_stats_with_a_checkpoint_counts_what_its_training_drops(tiny, litevl
 
     from litevlp_train import moc
     from litevlp_train.cli import app
+    from litevlp_train.data import make_collator
     from litevlp_train.model import load_model
     from litevlp_train.stats import checkpoint_geometry, moc_stats
-    from litevlp_train.train import make_collator
 
     processor, size, block = checkpoint_geometry(tiny)
     encoder = ChatEncoder.from_pretrained(tiny)
@@ -131,8 +131,8 @@ def test_lora_trains_adapters_and_projector_resumes_after_kill_9_and_merges(tiny
     from litevlp_train import moc
     from litevlp_train.cli import app
     from litevlp_train.model import load_model
-    from litevlp_train.trained_on import TrainedOn
     from litevlp_train.train import build
+    from litevlp_train.trained_on import TrainedOn
 
     # Only the adapters, the projector and MOC's length embedding train.
     model = build(*parse(lora_argv(tiny, litevlp_m, tmp_path / "probe", hf_cache)))[0]
@@ -186,7 +186,7 @@ def test_lora_trains_adapters_and_projector_resumes_after_kill_9_and_merges(tiny
     encoder = ChatEncoder.from_pretrained(merged)
     dataset = ConversationDataset(load_sets([litevlp_m], cache_dir=hf_cache), encoder)
     plain = load_model(merged).eval()
-    batch = __import__("litevlp_train.train", fromlist=["make_collator"]).make_collator(
+    batch = __import__("litevlp_train.data", fromlist=["make_collator"]).make_collator(
         plain, encoder, moc.MOCConfig())([dataset[i] for i in range(2)])
     with_adapter = PeftModel.from_pretrained(load_model(tiny), straight).eval()
     with torch.no_grad():
@@ -250,9 +250,8 @@ def test_export_serving_loads_in_plain_transformers_with_the_logits_of_moc_off(t
 
     from litevlp_train import moc
     from litevlp_train.cli import app
-    from litevlp_train.data import decode_images, prompt_order, row_turns
+    from litevlp_train.data import decode_images, make_collator, prompt_order, row_turns
     from litevlp_train.model import load_model
-    from litevlp_train.train import make_collator
 
     trained = tmp_path / "trained"  # a checkpoint whose length embedding is not zero, as after MOC training
     model = load_model(tiny)
