@@ -81,12 +81,12 @@ def main(argv: list[str] | None = None) -> None:
                                   "--vocab-from", str(work / "litevlp-m"), "--seed", str(args.seed)])
     device = ["--bf16", "True"] if args.device == "cuda" else ["--use_cpu", "True"]
     figures = {}
-    for name, flag in (("moc", "--moc"), ("no-moc", "--no-moc")):
+    for name, flag in (("moc", "--moc"), ("no-moc", "--no_moc")):
         run = work / f"run-{name}"
         if not (run / "model.safetensors").exists():
             stages.run(f"train {name}", [
                 "litevlp-train", "train", "--data", str(work / "litevlp-m"), "--model", str(model), "--out", str(run),
-                flag, "--max-tiles", str(args.max_tiles), "--freeze_vision", "False", "--max_steps", str(args.steps),
+                flag, "--max_tiles", str(args.max_tiles), "--freeze_vision", "False", "--max_steps", str(args.steps),
                 "--per_device_train_batch_size", str(args.batch), "--learning_rate", str(args.lr), "--warmup_steps",
                 "0.05", "--logging_steps", "25",
                 "--save_steps", str(10 * args.steps), "--seed", str(args.seed), "--eval_every", str(args.steps // 3),

@@ -9,69 +9,45 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-from vimagen.cliutil import UsageError, one_line_errors
+from vimagen.cliutil import UsageError, fail, one_line_errors
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   rich_markup_mode=None,  # plain help, as `vimagen` prints it
                   help="LiteVLP fine-tuning on vimagen's converted sets.")
 console = Console(stderr=True, soft_wrap=True)  # one-line errors stay one line
-LORA_TARGETS = "q_proj,k_proj,v_proj,o_proj,gate_proj,up_proj,down_proj"  # = lora.DEFAULT_TARGETS (no torch here)
 
 
-def _fail(message: str) -> None:
-    from rich.markup import escape
-
-    console.print(f"[red]error:[/red] {escape(message)}")
-    raise typer.Exit(1)
+# A mistake in the command's input: one line and exit code 2, as `vimagen` reports it (OSError, SIGTERM and Ctrl-C
+# are one_line_errors'). DataError and ModelError are ValueErrors; naming them would import torch.
+BAD_INPUT = (UsageError, ValueError, FileExistsError, FileNotFoundError)
 
 
-def _errors():
-    from .data import DataError
-    from .model import ModelError
-
-    return (DataError, ModelError, FileExistsError, FileNotFoundError, ValueError)
-
-
-@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
+@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True}, add_help_option=False)
 @one_line_errors(resumable=True)
-def train(
-    ctx: typer.Context,
-    data: list[Path] = typer.Option(..., "--data", help="A converted set (`vimagen convert`); repeat to mix sets."),
-    model: Path = typer.Option(..., "--model", help="Local native InternVL checkpoint directory."),
-    out: Path = typer.Option(..., "--out", help="Output directory: checkpoints and the final model. "
-                             "The same command again resumes from its last checkpoint."),
-    moc: bool = typer.Option(True, "--moc/--no-moc", help="Multi-observation compression."),
-    moc_scope: str = typer.Option("all", help="all (goal images take part) or observations."),
-    moc_eps: float = typer.Option(1e-5, help="Static-block threshold on the normalised pixels."),
-    max_tiles: int = typer.Option(1, help="1: each image is one 448 tile; >1: InternVL's dynamic tiling."),
-    lora_r: int = typer.Option(0, help="LoRA rank on the LLM's linear layers (0: full fine-tuning; needs the "
-                               "lora extra). The projector and MOC's length embedding train in full."),
-    lora_alpha: float = typer.Option(32.0, help="LoRA alpha (the adapters' scale is alpha / r)."),
-    lora_targets: str = typer.Option(LORA_TARGETS, help="Comma list of the LLM's linear layers to adapt."),
-):
-    """Fine-tune (LiteVLP's recipe by default). Any transformers TrainingArguments may follow, e.g.
-    --num_train_epochs 1 --per_device_train_batch_size 4 --bf16 --gradient_checkpointing."""
-    from .train import parse
+def train(ctx: typer.Context):
+    """Fine-tune (LiteVLP's recipe by default): --data SET... --model CHECKPOINT --out OUT, then any transformers
+    TrainingArguments (--num_train_epochs 1 --per_device_train_batch_size 4 --bf16 True ...); --help lists them."""
+    from .arguments import help_text, parse
+
+    if {"-h", "--help"} & set(ctx.args):
+        return typer.echo(help_text())
+    from .outputs import claim_output, finish_output
     from .train import train as run
 
-    argv = ["--model", str(model), "--data", *map(str, data), "--output_dir", str(out), "--moc", str(moc),
-            "--moc_scope", moc_scope, "--moc_eps", str(moc_eps), "--max_tiles", str(max_tiles),
-            "--lora_r", str(lora_r), "--lora_alpha", str(lora_alpha), "--lora_targets", lora_targets, *ctx.args]
-    from .outputs import claim_output, finish_output
-
     try:
-        args = _parse(parse, argv)
-        output = claim_output(*args[:3])  # refuses its own inputs, others' files, a run with other options
+        args = parse(ctx.args)
+        output = claim_output(args.model, args.data, args.training)  # its own inputs, others' files, other options
         if output.complete:
-            return console.print(f"{out} already holds the final model of this run; nothing to do")
+            return console.print(f"{output.path} already holds the final model of this run; nothing to do")
         final = run(*args)
         finish_output(output)
-    except (*_errors(), UsageError) as err:
-        _fail(str(err))
+    except BAD_INPUT as err:
+        fail(str(err))
     console.print(f"final model in {final}")
 
 
 @app.command("make-model")
+@one_line_errors()
 def make_model(
     out: Path = typer.Argument(..., help="New directory for the checkpoint."),
     preset: str = typer.Option("tiny", help="Starting size: tiny, small, base or large; the options below override it."),
@@ -98,14 +74,14 @@ def make_model(
     from .tiny import make_model as make
 
     if preset not in PRESETS:
-        _fail(f"unknown --preset {preset!r}; choose one of {', '.join(PRESETS)}")
+        fail(f"unknown --preset {preset!r}; choose one of {', '.join(PRESETS)}")
     given = dict(hidden=hidden, layers=layers, heads=heads, image_size=image_size, vocab_size=vocab_size,
                  vision_hidden=vision_hidden, vision_layers=vision_layers, downsample_ratio=downsample_ratio)
     size = replace(PRESETS[preset], **{k: v for k, v in given.items() if v is not None})
     try:
         path = make(out, size, vocab_from or None, seed, tokenizer)
-    except _errors() as err:
-        _fail(str(err))
+    except BAD_INPUT as err:
+        fail(str(err))
     console.print(f"{_parameters(path)} parameters ({size.hidden} wide, {size.layers} layers, {size.heads} heads, "
                   f"{size.image_size}-px tiles) in {path}")
 
@@ -122,11 +98,11 @@ def make_tiny(
     from .tiny import make_tiny as make
 
     if image_size <= 0 or image_size % 28:
-        _fail(f"--image-size must be a positive multiple of 28 (got {image_size})")
+        fail(f"--image-size must be a positive multiple of 28 (got {image_size})")
     try:
         console.print(f"tiny checkpoint in {make(out, data, seed, image_size)}")
-    except _errors() as err:
-        _fail(str(err))
+    except BAD_INPUT as err:
+        fail(str(err))
 
 
 def _parameters(path: Path) -> str:
@@ -157,13 +133,13 @@ def moc_stats(
     from .stats import moc_stats as count
 
     if limit is not None and limit < 1:
-        _fail(f"--limit must be at least 1 (got {limit})")
+        fail(f"--limit must be at least 1 (got {limit})")
     if max_tiles < 1:
-        _fail(f"--max-tiles must be at least 1 (got {max_tiles})")
+        fail(f"--max-tiles must be at least 1 (got {max_tiles})")
     if image_size <= 0 or image_size % 28:
-        _fail(f"--image-size must be a positive multiple of 28 (got {image_size})")
+        fail(f"--image-size must be a positive multiple of 28 (got {image_size})")
     if not eps >= 0:
-        _fail(f"--eps must be >= 0 (got {eps})")
+        fail(f"--eps must be >= 0 (got {eps})")
     try:
         processor, block = None, 28
         if model is not None:
@@ -173,8 +149,8 @@ def moc_stats(
             from .tiny import image_processor
 
             processor = image_processor(image_size)
-    except _errors() as err:
-        _fail(str(err))
+    except BAD_INPUT as err:
+        fail(str(err))
     Console(width=120).print(stats_table(stats))
     console.print(f"image processor {type(processor).__name__}, {image_size}-pixel tiles, {block}-pixel blocks"
                   + ("" if model is not None else " (give --model CK to count as that checkpoint's training does)"))
@@ -191,25 +167,12 @@ def convert_internvl2(
 
     try:
         console.print(f"native checkpoint in {convert(source, out)}")
-    except _errors() as err:
-        _fail(str(err))
-
-
-def _parse(parse, argv: list[str]):
-    """HfArgumentParser's arguments; its own error (argparse prints the whole usage) as one line."""
-    import contextlib
-    import io
-
-    said = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(said):
-            return parse(argv)
-    except SystemExit:
-        lines = [ln for ln in said.getvalue().splitlines() if ln.strip()]
-        _fail((lines[-1].split(" error: ", 1)[-1] if lines else "bad arguments") + "; see litevlp-train train --help")
+    except BAD_INPUT as err:
+        fail(str(err))
 
 
 @app.command()
+@one_line_errors()
 def merge(
     lora: Path = typer.Argument(..., help="A LoRA run's directory (its final OUT or a checkpoint-N)."),
     out: Path = typer.Argument(..., help="New directory for the merged native checkpoint."),
@@ -220,11 +183,12 @@ def merge(
 
     try:
         console.print(f"merged checkpoint in {run(lora, out, base)}")
-    except _errors() as err:
-        _fail(str(err))
+    except BAD_INPUT as err:
+        fail(str(err))
 
 
 @app.command("export-serving")
+@one_line_errors()
 def export_serving(
     checkpoint: Path = typer.Argument(..., help="A trained checkpoint (`litevlp-train train` OUT, or merged LoRA)."),
     out: Path = typer.Argument(..., help="New directory for the plain InternVL checkpoint."),
@@ -235,8 +199,8 @@ def export_serving(
 
     try:
         console.print(f"serving checkpoint in {run(checkpoint, out)} (MOC off: every image token kept)")
-    except _errors() as err:
-        _fail(str(err))
+    except BAD_INPUT as err:
+        fail(str(err))
 
 
 def main():

@@ -71,28 +71,11 @@ def _main_process() -> bool:
     return int(os.environ.get("RANK", "0")) == 0
 
 
-def check_values(model_args, data_args, training_args) -> None:
-    """Options HfArgumentParser accepts but no run can use. Raises UsageError."""
-    if training_args.max_steps == 0 or training_args.max_steps < -1:
-        raise UsageError(f"--max_steps must be at least 1, or -1 for --num_train_epochs (got {training_args.max_steps})")
-    if training_args.num_train_epochs <= 0 and training_args.max_steps == -1:
-        raise UsageError(f"--num_train_epochs must be > 0 (got {training_args.num_train_epochs})")
-    if not model_args.moc_eps >= 0:
-        raise UsageError(f"--moc-eps must be >= 0 (got {model_args.moc_eps})")
-    if model_args.moc_scope not in ("all", "observations"):
-        raise UsageError(f"--moc-scope must be all or observations (got {model_args.moc_scope!r})")
-    if data_args.max_tiles < 1:
-        raise UsageError(f"--max-tiles must be at least 1 (got {data_args.max_tiles})")
-    if data_args.max_samples is not None and data_args.max_samples < 1:
-        raise UsageError(f"--max_samples must be at least 1 (got {data_args.max_samples})")
-
-
 def claim_output(model_args, data_args, training_args) -> RunOutput:
     """Check --out against the rules above (UsageError, one line) and record this run's options in it."""
     from .data import conversation_shards
     from .model import check_native
 
-    check_values(model_args, data_args, training_args)
     for d in data_args.data:  # DataError: what --data is not comes first
         conversation_shards(d)
     check_native(model_args.model)

@@ -1,5 +1,5 @@
 """Fine-tuning with the transformers `Trainer`: one GPU, several (torchrun / accelerate, FSDP or DeepSpeed) and CPU
-run this same code. Arguments are typed dataclasses parsed by `HfArgumentParser`; LiteVLP's recipe is the default
+run this same code. Arguments are typed dataclasses parsed by `HfArgumentParser` (`arguments.py`); LiteVLP's recipe is the default
 (AdamW 0.9/0.999, lr 2e-5, weight decay 0.01, 3 % warm-up, cosine, 4 epochs). A run that is killed resumes from its
 last complete checkpoint when started again with the same OUT; checkpoints are native HF directories that
 `litevlp:CHECKPOINT` and `InternVLForConditionalGeneration.from_pretrained` load.
@@ -10,12 +10,12 @@ from __future__ import annotations
 import os
 import shutil
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from transformers import Trainer, TrainingArguments
 from transformers.trainer_callback import PrinterCallback, ProgressCallback
 
+from .arguments import DataArguments, EvalArguments, ModelArguments
 from .callbacks import (
     ClosedLoop,
     EvalDuringTraining,
@@ -25,89 +25,9 @@ from .callbacks import (
     StartClock,
     TimeBudget,
 )
-from .data import ChatEncoder, ConversationDataset, DataError, load_sets, make_collator
-from .lora import DEFAULT_TARGETS as LORA_TARGETS
-from .moc import DEFAULT_EPS, MOCConfig
+from .data import ChatEncoder, ConversationDataset, DataError, conversation_shards, load_sets, make_collator
 from .model import freeze_vision, load_model
 from .trained_on import CONFIG_KEY, TrainedOn
-
-
-@dataclass
-class ModelArguments:
-    model: str = field(metadata={"help": "Local native InternVL checkpoint directory (nothing is downloaded)."})
-    moc: bool = field(default=True, metadata={"help": "Multi-observation compression (--no_moc for the ablation)."})
-    moc_eps: float = field(default=DEFAULT_EPS, metadata={"help": "Static-block threshold (L2, normalised)."})
-    moc_scope: str = field(default="all", metadata={"help": "all (goal images take part) or observations."})
-    freeze_vision: bool = field(default=True, metadata={"help": "Keep the ViT frozen (LiteVLP's recipe)."})
-    attn_implementation: str | None = field(default=None, metadata={"help": "sdpa, flash_attention_2 or eager "
-                                                                          "(default: transformers' choice)."})
-    lora_r: int = field(default=0, metadata={"help": "LoRA rank on the LLM (0: full fine-tuning); needs peft."})
-    lora_alpha: float = field(default=32.0, metadata={"help": "LoRA scaling numerator (scale = alpha / r)."})
-    lora_targets: str = field(default=LORA_TARGETS, metadata={"help": "The LLM's linear layers that get adapters."})
-    lora_dropout: float = field(default=0.0, metadata={"help": "Dropout on the adapters' input."})
-    grounding_weight: float = field(default=0.0, metadata={
-        "help": "Weight of the image-token grounding loss (litevlp_train.grounding: each observation token names the "
-                "texture and shape of the object centred in it, from the data's obj_det rows); 0: off."})
-
-    @property
-    def moc_config(self) -> MOCConfig:
-        return MOCConfig(self.moc, self.moc_eps, self.moc_scope)
-
-
-@dataclass
-class DataArguments:
-    data: list[str] = field(metadata={"help": "Converted sets (`vimagen convert` outputs) to mix; several allowed."})
-    max_tiles: int = field(default=1, metadata={"help": "1: each image is one 448 tile; >1: dynamic tiling."})
-    max_samples: int | None = field(default=None, metadata={"help": "Train on the first N samples only."})
-    sets: list[str] | None = field(
-        default=None, metadata={"help": "Keep only these sets of the data (e.g. d-inbc obj_loc obj_det); default all."}
-    )
-    cache_dir: str | None = field(default=None, metadata={"help": "Where `datasets` keeps its Arrow cache."})
-
-
-@dataclass
-class EvalArguments:
-    """Evaluation during training (figures logged through Trainer.log; see litevlp_train.callbacks)."""
-
-    eval_every: int = field(default=0, metadata={"help": "Every N steps (and at the end) measure; 0: never."})
-    eval_tasks: list[str] | None = field(
-        default=None, metadata={"help": "Closed-loop tasks (L1 seeds from --eval_first_seed); none: no closed loop."}
-    )
-    eval_episodes: int = field(default=3, metadata={"help": "Closed-loop episodes per task at each measurement."})
-    eval_partition: str = field(default="L1", metadata={"help": "Partition of the closed-loop episodes."})
-    eval_first_seed: int = field(default=200_000, metadata={"help": "First seed of the closed-loop episodes."})
-    eval_format: str = field(default="d-inbc", metadata={"help": "Request format of the closed-loop episodes."})
-    held_out: list[str] | None = field(
-        default=None, metadata={"help": "Converted set(s) of other episodes: teacher-forced held-out figures."}
-    )
-    held_out_samples: int = field(default=64, metadata={"help": "Held-out samples used (spread over the set)."})
-    time_budget_minutes: float | None = field(
-        default=None, metadata={"help": "Stop training after this many minutes (the final model is written)."}
-    )
-
-    def __post_init__(self):
-        if self.eval_every < 0 or self.eval_episodes < 1 or self.held_out_samples < 1:
-            raise DataError("--eval_every must be >= 0, --eval_episodes and --held_out_samples >= 1")
-        if self.time_budget_minutes is not None and not 0 < self.time_budget_minutes < 1e6:
-            raise DataError(f"--time_budget_minutes must be a positive number (got {self.time_budget_minutes})")
-
-
-@dataclass
-class LiteVLPTrainingArguments(TrainingArguments):
-    """TrainingArguments with LiteVLP's recipe as defaults."""
-
-    learning_rate: float = 2e-5
-    weight_decay: float = 0.01
-    adam_beta1: float = 0.9
-    adam_beta2: float = 0.999
-    warmup_steps: float = 0.03  # below 1: a ratio of the training steps
-    lr_scheduler_type: str = "cosine"
-    num_train_epochs: float = 4.0
-    logging_steps: float = 10
-    save_steps: float = 500
-    save_total_limit: int | None = 2
-    remove_unused_columns: bool = False  # the collator's fields (pixel_values, moc_*) reach the model
-    disable_tqdm: bool = True  # the rich progress line replaces tqdm
 
 
 class LiteVLPTrainer(Trainer):
@@ -194,8 +114,18 @@ def last_checkpoint(out: Path) -> str | None:
 
 def build(model_args: ModelArguments, data_args: DataArguments, training_args: TrainingArguments,
           eval_args: EvalArguments | None = None):
-    """The model, encoder, dataset and collator of a run (shared by `train` and the benchmarks)."""
-    rows = load_sets(data_args.data, cache_dir=data_args.cache_dir)  # bad data fails before the model loads
+    """The model, encoder, dataset and collator of a run (shared by `train` and the benchmarks). What the data can
+    refuse is refused before the model loads."""
+    rows = load_sets(data_args.data, cache_dir=data_args.cache_dir)
+    index = grounding_index(rows, model_args.grounding_weight, data_args.max_tiles)  # before --sets (see there)
+    if data_args.sets:
+        rows = select_sets(rows, data_args.sets)
+    if data_args.max_samples is not None:
+        rows = rows.select(range(min(data_args.max_samples, len(rows))))
+    if model_args.lora_r:
+        from .lora import require_peft
+
+        require_peft()
     # float32 master weights; --bf16 trains under autocast
     model = load_model(model_args.model, attn_implementation=model_args.attn_implementation)
     # Every checkpoint's config.json says what the model learned (the litevlp: policy's request defaults).
@@ -203,23 +133,8 @@ def build(model_args: ModelArguments, data_args: DataArguments, training_args: T
     if model_args.freeze_vision:
         freeze_vision(model)
     encoder = ChatEncoder.from_pretrained(model_args.model, data_args.max_tiles)
-    index = None
-    if model_args.grounding_weight < 0:
-        raise DataError(f"--grounding_weight must be >= 0 (got {model_args.grounding_weight})")
-    if model_args.grounding_weight > 0:
-        from .grounding import BoxIndex
-
-        if data_args.max_tiles != 1:
-            raise DataError("--grounding_weight needs --max_tiles 1 (its targets are one tile's token grid)")
-        index = BoxIndex.from_rows(rows)  # before --sets: obj_det describes the frames whether trained on or not
-        if not index:
-            raise DataError("--grounding_weight needs obj_det rows in --data (convert the episodes with --format "
-                            "aux-b and add that set)")
+    if index is not None:
         model.add_grounding_head(index.textures, index.shapes, model_args.grounding_weight)
-    if data_args.sets:
-        rows = select_sets(rows, data_args.sets)
-    if data_args.max_samples is not None:
-        rows = rows.select(range(min(data_args.max_samples, len(rows))))
     collator = make_collator(model, encoder, model_args.moc_config)
     if model_args.lora_r:
         from transformers import set_seed
@@ -230,6 +145,22 @@ def build(model_args: ModelArguments, data_args: DataArguments, training_args: T
         model = apply_lora(model, model_args.lora_r, model_args.lora_alpha, model_args.lora_targets,
                            model_args.lora_dropout)
     return model, encoder, ConversationDataset(rows, encoder, index), collator
+
+
+def grounding_index(rows, weight: float, max_tiles: int):
+    """The obj_det boxes the grounding loss learns from, or None with --grounding_weight 0. Read from every row, not
+    only those of --sets: obj_det describes the frames whether it is trained on or not. Raises DataError."""
+    if not weight:
+        return None
+    from .grounding import BoxIndex
+
+    if max_tiles != 1:
+        raise DataError("--grounding_weight needs --max_tiles 1 (its targets are one tile's token grid)")
+    index = BoxIndex.from_rows(rows)
+    if not index:
+        raise DataError("--grounding_weight needs obj_det rows in --data (convert the episodes with --format "
+                        "aux-b and add that set)")
+    return index
 
 
 def select_sets(rows, sets: list[str]):
@@ -277,6 +208,9 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
             f"{training_args.n_gpu} GPUs in one process; launch one process per GPU: "
             f"torchrun --nproc_per_node {training_args.n_gpu} -m litevlp_train.cli train ... (or accelerate launch)"
         )
+    eval_args = eval_args or EvalArguments()
+    for directory in eval_args.held_out or ():  # refused before the model loads, as --data is
+        conversation_shards(directory)
     model, encoder, dataset, collator = build(model_args, data_args, training_args)
     if training_args.gradient_checkpointing:
         training_args.gradient_checkpointing_kwargs = {"use_reentrant": False}
@@ -292,7 +226,6 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
     trainer.remove_callback(ProgressCallback)
     trainer.add_callback(StartClock(trainer))
     trainer.add_callback(ProgressLine(model_args.moc))
-    eval_args = eval_args or EvalArguments()
     during = eval_callback(eval_args, model, encoder, model_args, data_args)
     if during is not None:
         trainer.add_callback(during.attach(trainer))
@@ -330,10 +263,3 @@ def save_final(trainer: Trainer, encoder: ChatEncoder, out: Path) -> None:
 
 def trained_on(model) -> TrainedOn:
     return TrainedOn.from_dict(getattr(unwrap(model).config, CONFIG_KEY))
-
-
-def parse(argv: list[str]) -> tuple[ModelArguments, DataArguments, LiteVLPTrainingArguments, EvalArguments]:
-    from transformers import HfArgumentParser
-
-    parser = HfArgumentParser((ModelArguments, DataArguments, LiteVLPTrainingArguments, EvalArguments))
-    return parser.parse_args_into_dataclasses(args=argv)

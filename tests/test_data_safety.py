@@ -106,7 +106,7 @@ def test_train_refuses_its_own_inputs(where, tiny, conversion, dataset):
     out = {"model": tiny, "data": conversion, "inside data": conversion / "ckpt", "source dataset": dataset,
            "holds the model": tiny.parent}[where]
     before = {p: listing(p) for p in (tiny, conversion, dataset)}
-    one_line(train(data=conversion, model=tiny, out=out), 1, "--out")
+    one_line(train(data=conversion, model=tiny, out=out), 2, "--out")
     assert {p: listing(p) for p in before} == before
     assert not (conversion / "ckpt").exists()
 
@@ -116,7 +116,7 @@ def test_train_refuses_an_out_holding_files_it_did_not_write(name, tiny, convers
     out = tmp_path / "mine"
     out.mkdir()
     (out / name).write_text("{\"mine\": true}\n")
-    one_line(train(data=conversion, model=tiny, out=out), 1, name, "did not write")
+    one_line(train(data=conversion, model=tiny, out=out), 2, name, "did not write")
     assert sorted(p.name for p in out.iterdir()) == [name] and (out / name).read_text() == "{\"mine\": true}\n"
 
 
@@ -127,7 +127,7 @@ def test_a_finished_run_is_kept_and_other_options_are_refused(tiny, conversion, 
     assert (out / "model.safetensors").exists() and (out / "litevlp_run.json").exists()
     before = listing(out)
     other = train("--moc-scope", "observations", data=conversion, model=tiny, out=out)
-    line = one_line(other, 1, "other options", "moc_scope")
+    line = one_line(other, 2, "other options", "moc_scope")
     assert "observations" in line
     again = train(data=conversion, model=tiny, out=out)
     assert again.exit_code == 0 and "nothing to do" in again.output, again.output
@@ -153,11 +153,17 @@ def test_an_interrupted_run_resumes_with_its_own_files(tiny, conversion, tmp_pat
     (["--max_steps", "abc"], "invalid int value: 'abc'"),
     (["--learning_rate", "abc"], "invalid float value: 'abc'"),
     (["--max_steps", "0"], "--max_steps must be at least 1"),
-    (["--moc-eps", "-1"], "--moc-eps must be >= 0"),
+    (["--moc_eps", "-1"], "--moc_eps must be >= 0"),
+    (["--moc-eps", "-1"], "--moc_eps must be >= 0"),  # the dashed spelling of the earlier options still parses
+    (["--max_tiles", "0"], "--max_tiles must be at least 1"),
+    (["--lora_r", "-1"], "--lora_r must be >= 0"),
+    (["--eval_every", "-1"], "--eval_every must be >= 0"),
+    (["--moc_scope", "goals"], "--moc_scope must be all or observations"),
+    (["--bogus", "1"], "unknown option(s) --bogus 1"),
 ])
 def test_train_bad_values_are_one_line_and_write_nothing(args, words, tiny, conversion, tmp_path):
     out = tmp_path / "o"
-    one_line(train(*args, data=conversion, model=tiny, out=out), 1, words)
+    one_line(train(*args, data=conversion, model=tiny, out=out), 2, words)
     assert not out.exists()
 
 
@@ -165,12 +171,12 @@ def test_train_model_that_is_not_a_whole_checkpoint_is_one_line(conversion, tmp_
     half = tmp_path / "half"
     half.mkdir()
     (half / "config.json").write_text('{"model_type": "internvl"}')
-    one_line(train(data=conversion, model=half, out=tmp_path / "o"), 1, "no weights")
+    one_line(train(data=conversion, model=half, out=tmp_path / "o"), 2, "no weights")
     (half / "config.json").write_text('{"model_type": "internvl"')
-    one_line(train(data=conversion, model=half, out=tmp_path / "o"), 1, "config.json is not a JSON object")
+    one_line(train(data=conversion, model=half, out=tmp_path / "o"), 2, "config.json is not a JSON object")
     (tmp_path / "afile").write_text("x")
-    one_line(train(data=conversion, model=tmp_path / "afile", out=tmp_path / "o"), 1, "config.json not found")
-    one_line(train(data=tmp_path / "afile", model=half, out=tmp_path / "o"), 1, "meta.json not found")
+    one_line(train(data=conversion, model=tmp_path / "afile", out=tmp_path / "o"), 2, "config.json not found")
+    one_line(train(data=tmp_path / "afile", model=half, out=tmp_path / "o"), 2, "meta.json not found")
     assert not (tmp_path / "o").exists()
 
 
@@ -189,7 +195,7 @@ def test_trainer_tools_bad_input_is_one_line(args, words, tmp_path):
 
     (tmp_path / "afile").write_text("x")
     argv = [a.format(file=tmp_path / "afile", new=tmp_path / "new") for a in args]
-    one_line(runner.invoke(app, argv), 1, words)
+    one_line(runner.invoke(app, argv), 2, words)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
 
 
@@ -197,7 +203,8 @@ def test_trainer_help_is_plain():
     from litevlp_train.cli import app
 
     text = runner.invoke(app, ["train", "--help"]).output
-    assert "╭" not in text and "<bool>" not in text and "--moc-scope" in text
+    assert "╭" not in text and "<bool>" not in text and "--moc_scope" in text and "--out" in text
+    assert "TrainingArguments" in text and "--learning_rate 2e-05" in text  # the recipe's defaults, read from them
 
 
 def test_disk_full_in_make_tiny_is_one_line_and_leaves_nothing(disk_full, tmp_path, monkeypatch):

@@ -11,11 +11,12 @@ pytest.importorskip("transformers")
 from typer.testing import CliRunner
 
 from converters.convert import ConvertOptions, convert_dataset
+from litevlp_train.arguments import parse
 from litevlp_train.cli import app
 from litevlp_train.data import ChatEncoder, Collator, ConversationDataset, DataError, load_sets
 from litevlp_train.grounding import BACKGROUND, IGNORE, Box, BoxIndex, sample_targets, split_name, token_targets
 from litevlp_train.model import load_model
-from litevlp_train.train import parse, train
+from litevlp_train.train import train
 
 
 def test_each_object_names_the_token_that_holds_its_centre():

@@ -16,10 +16,12 @@ pytestmark = pytest.mark.usefixtures("one_thread")
 from typer.testing import CliRunner
 
 from converters.convert import ConvertOptions, convert_dataset
+from litevlp_train.arguments import parse
 from litevlp_train.callbacks import coordinate_mask
 from litevlp_train.cli import app
 from litevlp_train.data import ChatEncoder, DataError
-from litevlp_train.train import parse, train
+from litevlp_train.train import train
+from vimagen.cliutil import UsageError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -87,7 +89,7 @@ def test_words_tokenizer_keeps_a_name_the_same_tokens_wherever_it_stands(d_inbc,
 ])
 def test_make_model_refuses_bad_sizes_in_one_line(tmp_path, argv, message):
     result = CliRunner().invoke(app, ["make-model", str(tmp_path / "m"), *argv])
-    assert result.exit_code == 1
+    assert result.exit_code == 2
     assert message in result.output and len(result.output.strip().splitlines()) == 1, result.output
     assert not (tmp_path / "m").exists() and not (tmp_path / "m.tmp").exists()
 
@@ -96,7 +98,7 @@ def test_make_model_refuses_a_non_empty_output(tmp_path):
     (tmp_path / "m").mkdir()
     (tmp_path / "m" / "notes.txt").write_text("mine")
     result = CliRunner().invoke(app, ["make-model", str(tmp_path / "m")])
-    assert result.exit_code == 1 and "not empty" in result.output
+    assert result.exit_code == 2 and "not empty" in result.output
     assert (tmp_path / "m" / "notes.txt").read_text() == "mine" and len(list((tmp_path / "m").iterdir())) == 1
 
 
@@ -169,7 +171,7 @@ def test_unknown_set_and_bad_eval_options_are_refused(model, d_inbc, tmp_path):
     with pytest.raises(DataError, match="--sets obj_loc not in the data"):
         train(*parse(["--model", str(model), "--data", str(d_inbc), "--output_dir", str(tmp_path / "a"),
                       "--sets", "obj_loc", "--use_cpu", "True"]))
-    with pytest.raises(DataError, match="--eval_every must be >= 0"):
+    with pytest.raises(UsageError, match="--eval_every must be >= 0"):
         parse(["--model", str(model), "--data", str(d_inbc), "--output_dir", str(tmp_path / "b"),
                "--eval_every", "-1"])
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

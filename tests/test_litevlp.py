@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 
 from converters.parse import parse_answer
 from litevlp_train import moc
+from litevlp_train.arguments import parse
 from litevlp_train.cli import app
 from litevlp_train.data import (
     IGNORE_INDEX,
@@ -25,7 +26,7 @@ from litevlp_train.data import (
     row_turns,
 )
 from litevlp_train.model import LiteVLPForConditionalGeneration, ModelError, freeze_vision, load_model
-from litevlp_train.train import parse, train
+from litevlp_train.train import train
 
 
 @pytest.fixture(scope="module")
@@ -225,9 +226,8 @@ def test_vimagen_eval_runs_the_litevlp_policy_end_to_end(overfit, tmp_path):
     pytest.importorskip("vimagen.evaluation.policies")
     import pyarrow.parquet as pq
 
-    from vimagen.cli import app as vimagen_app
-
     from litevlp_train.trained_on import TrainedOn
+    from vimagen.cli import app as vimagen_app
 
     # The checkpoint records what it was trained on; eval defaults to it (no --format given).
     assert TrainedOn.read(overfit) == TrainedOn("litevlp-m", "collection", 4, ("litevlp-m",))
@@ -311,13 +311,13 @@ def test_cli_make_tiny_moc_stats_and_errors(litevlp_m, tmp_path):
     assert result.exit_code == 0, result.output
     assert (tmp_path / "t" / "model.safetensors").exists()
     again = runner.invoke(app, ["make-tiny", str(tmp_path / "t")])
-    assert again.exit_code == 1 and "not empty" in again.output
+    assert again.exit_code == 2 and "not empty" in again.output
     stats = runner.invoke(app, ["moc-stats", "--data", str(litevlp_m), "--limit", "6"])
     assert stats.exit_code == 0, stats.output
     assert "reduction" in stats.output and "all" in stats.output
     bad = runner.invoke(app, ["train", "--data", str(tmp_path), "--model", str(tmp_path / "t"), "--out",
                               str(tmp_path / "o")])
-    assert bad.exit_code == 1 and "meta.json not found" in bad.output
+    assert bad.exit_code == 2 and "meta.json not found" in bad.output
     assert not (tmp_path / "o").exists()
 
 
@@ -396,7 +396,7 @@ def test_convert_internvl2_maps_the_original_layout(tiny, tmp_path):
     with pytest.raises(FileExistsError):
         convert(source, native)
     bad = runner_invoke(["convert-internvl2", str(tiny), str(tmp_path / "x")])
-    assert bad.exit_code == 1 and "not an original InternVL2" in bad.output
+    assert bad.exit_code == 2 and "not an original InternVL2" in bad.output
 
 
 def runner_invoke(args):

@@ -21,7 +21,7 @@ def tiny_model():
 
 
 def training_args(tmp_path, *extra):
-    from litevlp_train.train import parse
+    from litevlp_train.arguments import parse
 
     return parse(["--model", "M", "--data", "D", "--output_dir", str(tmp_path), "--use_cpu", "True",
                   "--learning_rate", "3e-5", "--per_device_train_batch_size", "2", "--gradient_accumulation_steps",

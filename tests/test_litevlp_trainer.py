@@ -7,8 +7,9 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("transformers")
 pytestmark = pytest.mark.usefixtures("one_thread")
 
+from litevlp_train.arguments import parse
 from litevlp_train.data import ChatEncoder, ConversationDataset, load_sets
-from litevlp_train.train import parse, train
+from litevlp_train.train import train
 
 
 def run_args(tiny, data, out, hf_cache, *extra):
@@ -92,7 +93,8 @@ LORA_RUN = """
 import sys, time, torch
 torch.set_num_threads(1)
 from litevlp_train.model import LiteVLPForConditionalGeneration
-from litevlp_train.train import parse, train
+from litevlp_train.arguments import parse
+from litevlp_train.train import train
 from pathlib import Path
 
 forward, calls = LiteVLPForConditionalGeneration.forward, []
@@ -192,9 +194,9 @@ def test_lora_trains_adapters_and_projector_resumes_after_kill_9_and_merges(tiny
     with torch.no_grad():
         torch.testing.assert_close(plain(**batch).logits, with_adapter(**batch).logits, atol=1e-4, rtol=1e-4)
     again = CliRunner().invoke(app, ["merge", str(straight), str(merged)])
-    assert again.exit_code == 1 and "exists" in again.output
+    assert again.exit_code == 2 and "exists" in again.output
     unmerged = CliRunner().invoke(app, ["merge", str(tiny), str(tmp_path / "m2")])
-    assert unmerged.exit_code == 1 and "adapter_config.json" in unmerged.output
+    assert unmerged.exit_code == 2 and "adapter_config.json" in unmerged.output
 
     # The merged checkpoint drives vimagen eval end to end (format from its record); the adapter alone is refused.
     from vimagen.cli import app as vimagen_app
@@ -295,4 +297,4 @@ def test_export_serving_loads_in_plain_transformers_with_the_logits_of_moc_off(t
         logits = load_model(trained).eval()(**{k: v for k, v in batch.items() if k != "labels"}).logits
     torch.testing.assert_close(logits, plain["logits"])
     again = CliRunner().invoke(app, ["export-serving", str(trained), str(served)])
-    assert again.exit_code == 1 and "exists" in again.output
+    assert again.exit_code == 2 and "exists" in again.output
