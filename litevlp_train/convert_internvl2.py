@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 from pathlib import Path
 
 import torch
+
+from vimagen.writers import atomic_dir
 
 from .model import ModelError
 
@@ -126,7 +127,7 @@ def read_state_dict(source: Path) -> dict[str, torch.Tensor]:
 
 
 def convert(source: str | Path, out: str | Path) -> Path:
-    """Write the native checkpoint of `source` to `out` (a temporary directory renamed at the end)."""
+    """Write the native checkpoint of `source` to `out` (complete or absent: `writers.atomic_dir`)."""
     from transformers import AutoTokenizer
 
     from .model import LiteVLPForConditionalGeneration
@@ -166,10 +167,7 @@ def convert(source: str | Path, out: str | Path) -> Path:
         image_mean=IMAGE_MEAN,
         image_std=IMAGE_STD,
     )
-    tmp = out.with_name(out.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    model.save_pretrained(tmp)
-    save_processor(tmp, tokenizer, processor, config.image_seq_length)
-    tmp.rename(out)
+    with atomic_dir(out) as tmp:
+        model.save_pretrained(tmp)
+        save_processor(tmp, tokenizer, processor, config.image_seq_length)
     return out

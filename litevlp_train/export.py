@@ -11,15 +11,16 @@ signal: train with `--no-moc` for a model meant for a server, or evaluate a MOC 
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
+
+from vimagen.writers import atomic_dir
 
 LITEVLP_CONFIG_KEYS = ("moc_max_run",)
 
 
 def export_serving(checkpoint: str | Path, out: str | Path) -> Path:
-    """Write the plain checkpoint of `checkpoint` (a native LiteVLP or InternVL directory) to `out` (a temporary
-    directory renamed at the end). Raises ModelError / FileExistsError."""
+    """Write the plain checkpoint of `checkpoint` (a native LiteVLP or InternVL directory) to `out` (complete or
+    absent: `writers.atomic_dir`). Raises ModelError / FileExistsError."""
     from transformers import InternVLForConditionalGeneration
     from transformers.utils import logging
 
@@ -42,10 +43,7 @@ def export_serving(checkpoint: str | Path, out: str | Path) -> Path:
             delattr(plain.config, key)
     plain.config.architectures = [InternVLForConditionalGeneration.__name__]
     encoder = ChatEncoder.from_pretrained(checkpoint)
-    tmp = out.with_name(out.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    plain.save_pretrained(tmp)
-    save_processor(tmp, encoder.tokenizer, encoder.image_processor, encoder.image_seq_length)
-    tmp.rename(out)
+    with atomic_dir(out) as tmp:
+        plain.save_pretrained(tmp)
+        save_processor(tmp, encoder.tokenizer, encoder.image_processor, encoder.image_seq_length)
     return out

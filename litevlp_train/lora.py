@@ -13,6 +13,8 @@ import json
 import shutil
 from pathlib import Path
 
+from vimagen.writers import atomic_dir
+
 from .model import ModelError
 
 DEFAULT_TARGETS = "q_proj,k_proj,v_proj,o_proj,gate_proj,up_proj,down_proj"  # Qwen2's attention and MLP
@@ -61,7 +63,7 @@ def base_model_path(adapter: str | Path) -> str:
 
 def merge(adapter: str | Path, out: str | Path, base: str | Path | None = None) -> Path:
     """Fold a LoRA run (a final directory or a checkpoint-N) into its base model; write a native checkpoint to
-    `out` (a temporary directory renamed at the end)."""
+    `out` (complete or absent: `writers.atomic_dir`)."""
     require_peft()
     from peft import PeftModel
 
@@ -89,12 +91,9 @@ def merge(adapter: str | Path, out: str | Path, base: str | Path | None = None) 
     # The adapter directory has the run's tokenizer and image processor; tokens per tile are the base model's.
     encoder = ChatEncoder(AutoTokenizer.from_pretrained(adapter), load_image_processor(adapter),
                           read_image_seq_length(base))
-    tmp = out.with_name(out.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    model.save_pretrained(tmp)
-    if (base / "generation_config.json").exists() and not (tmp / "generation_config.json").exists():
-        shutil.copy(base / "generation_config.json", tmp / "generation_config.json")
-    save_processor(tmp, encoder.tokenizer, encoder.image_processor, encoder.image_seq_length)
-    tmp.rename(out)
+    with atomic_dir(out) as tmp:
+        model.save_pretrained(tmp)
+        if (base / "generation_config.json").exists() and not (tmp / "generation_config.json").exists():
+            shutil.copy(base / "generation_config.json", tmp / "generation_config.json")
+        save_processor(tmp, encoder.tokenizer, encoder.image_processor, encoder.image_seq_length)
     return out

@@ -17,10 +17,10 @@ from pathlib import Path
 
 from vimagen.cliutil import UsageError, check_apart, check_out_path, real_path
 from vimagen.generation.manifest import differences
-from vimagen.recorder import write_json_atomic
+from vimagen.writers import TEMP_NAME, write_json_atomic
 
 RUN_FILE = "litevlp_run.json"
-TEMP_NAME = re.compile(rf"\.{re.escape(RUN_FILE)}\.tmp-\d+")  # recorder.temp_name's names for it
+FINAL_STAGING = "final"  # save_final writes the final model under writers.temp_name(OUT / FINAL_STAGING) first
 KIND = "litevlp-train"
 # The TrainingArguments that decide the trained weights (logging, saving and device placement do not).
 RESULT_FIELDS = (
@@ -30,7 +30,7 @@ RESULT_FIELDS = (
 )
 # What the Trainer and save_final write into OUT: checkpoints, the final native checkpoint's files, temporaries.
 OURS = re.compile(
-    r"checkpoint-\d+|\.final\.tmp|runs|"
+    r"checkpoint-\d+|\.final\.tmp|runs|"  # .final.tmp: the staging name of runs before writers.temp_name
     r"(config|generation_config|preprocessor_config|processor_config|tokenizer_config|special_tokens_map|"
     r"added_tokens|vocab|chat_template|trainer_state)\.json|model(-\d+-of-\d+)?\.safetensors|model\.safetensors\.index\.json|"
     r"tokenizer\.json|tokenizer\.model|merges\.txt|chat_template\.jinja|training_args\.bin"
@@ -67,6 +67,12 @@ def _inputs(model_args, data_args) -> list[Path]:
     return paths
 
 
+def _our_temporary(name: str) -> bool:
+    """The run record's temporary, or the final model's staging directory (writers.temp_name's names)."""
+    match = TEMP_NAME.fullmatch(name)
+    return match is not None and match["name"] in (RUN_FILE, FINAL_STAGING)
+
+
 def _main_process() -> bool:
     return int(os.environ.get("RANK", "0")) == 0
 
@@ -97,7 +103,7 @@ def claim_output(model_args, data_args, training_args) -> RunOutput:
         if why:
             raise UsageError(f"--out {out} holds a run with other options ({'; '.join(why)}); resume it with its "
                              "own command, choose another --out, or remove it")
-    foreign = [p for p in entries if p.name != RUN_FILE and not TEMP_NAME.fullmatch(p.name)
+    foreign = [p for p in entries if p.name != RUN_FILE and not _our_temporary(p.name)
                and (old is None or p.is_symlink() or not OURS.fullmatch(p.name))]
     if foreign:
         what = "directory" if foreign[0].is_dir() else "file"

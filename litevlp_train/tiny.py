@@ -11,10 +11,11 @@ every coordinate is written digit by digit, as LLM tokenizers do. Chat template:
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+
+from vimagen.writers import atomic_dir, write_json_atomic
 
 CHAT_TEMPLATE = (
     "{% for message in messages %}<|im_start|>{{ message['role'] }}\n"
@@ -212,9 +213,8 @@ def save_processor(out: Path, tokenizer, processor, image_seq_length: int) -> No
     """Tokenizer, image processor and processor_config.json (what `InternVLProcessor.from_pretrained` reads)."""
     tokenizer.save_pretrained(out)
     processor.save_pretrained(out)
-    (out / "processor_config.json").write_text(
-        json.dumps({"processor_class": "InternVLProcessor", "image_seq_length": image_seq_length}, indent=2) + "\n"
-    )
+    write_json_atomic(Path(out) / "processor_config.json",
+                      {"processor_class": "InternVLProcessor", "image_seq_length": image_seq_length})
 
 
 def sincos_position_embeddings(grid: int, dim: int):
@@ -246,8 +246,6 @@ def make_model(
     """Write a random checkpoint of `size` to `out` (via a temporary directory renamed at the end). `data`: the
     converted set(s) whose texts train the tokenizer; `tokenizer`: its style (`build_tokenizer`; default phrases
     when `data` is given, words otherwise)."""
-    import shutil
-
     import torch
     from transformers import GenerationConfig
 
@@ -278,19 +276,9 @@ def make_model(
     model.generation_config = GenerationConfig(
         eos_token_id=tokenizer.eos_token_id, pad_token_id=tokenizer.pad_token_id, do_sample=False
     )
-    from vimagen.recorder import temp_name
-
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_name(out)  # hidden and this process's own: complete or absent, never a user's X.tmp
-    try:
-        tmp.mkdir()
+    with atomic_dir(out) as tmp:  # an empty OUT made by the caller is replaced
         _save_quietly(model, tmp)
         save_processor(tmp, tokenizer, image_processor(size.image_size), config.image_seq_length)
-        if out.exists():
-            out.rmdir()
-        tmp.rename(out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return out
 
 

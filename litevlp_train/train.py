@@ -15,6 +15,8 @@ from pathlib import Path
 from transformers import Trainer, TrainingArguments
 from transformers.trainer_callback import PrinterCallback, ProgressCallback
 
+from vimagen.writers import temp_name
+
 from .arguments import DataArguments, EvalArguments, ModelArguments
 from .callbacks import (
     ClosedLoop,
@@ -27,6 +29,7 @@ from .callbacks import (
 )
 from .data import ChatEncoder, ConversationDataset, DataError, conversation_shards, load_sets, make_collator
 from .model import freeze_vision, load_model
+from .outputs import FINAL_STAGING
 from .trained_on import CONFIG_KEY, TrainedOn
 
 
@@ -237,28 +240,37 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
 
 
 def save_final(trainer: Trainer, encoder: ChatEncoder, out: Path) -> None:
-    """The final model into OUT itself, written to a temporary directory first, then moved file by file. Every
-    process calls it (FSDP and DeepSpeed gather the weights); the main one writes."""
+    """The final model into OUT itself. It is written first to a hidden staging directory in OUT named by the house's
+    rule (`writers.temp_name`: the main process's own, removed if anything fails), then moved in file by file: OUT
+    holds the run's checkpoints and record, which renaming a directory onto it would replace. The run counts as
+    finished only once `outputs.finish_output` marks it. Every process calls this (FSDP and DeepSpeed gather the
+    weights) with the main process's staging name; the main one writes."""
+    from accelerate.utils import broadcast_object_list
     from transformers.trainer_callback import ExportableState
 
     from .tiny import save_processor
 
-    tmp = out / ".final.tmp"
-    if trainer.is_world_process_zero():
-        shutil.rmtree(tmp, ignore_errors=True)
-    trainer.save_model(str(tmp))
-    if not trainer.is_world_process_zero():
-        return
-    save_processor(tmp, encoder.tokenizer, encoder.image_processor, encoder.image_seq_length)
-    for cb in trainer.callback_handler.callbacks:  # the time budget's clock as it ends (checkpoints hold earlier ones)
-        if isinstance(cb, ExportableState):
-            trainer.state.stateful_callbacks[type(cb).__name__] = cb.state()
-    trainer.state.save_to_json(str(tmp / "trainer_state.json"))  # the whole log history: the learning curve
-    if is_lora(trainer.model):
-        trained_on(trainer.model).write(tmp)
-    for path in tmp.iterdir():
-        os.replace(path, out / path.name)
-    tmp.rmdir()
+    main = trainer.is_world_process_zero()
+    if main:  # what a killed run left: only this trainer writes into OUT
+        for stale in [*out.glob(f".{FINAL_STAGING}.tmp-*"), out / ".final.tmp"]:
+            shutil.rmtree(stale, ignore_errors=True)
+    tmp = Path(broadcast_object_list([str(temp_name(out / FINAL_STAGING))], from_process=0)[0])
+    try:
+        trainer.save_model(str(tmp))
+        if not main:
+            return
+        save_processor(tmp, encoder.tokenizer, encoder.image_processor, encoder.image_seq_length)
+        for cb in trainer.callback_handler.callbacks:  # the time budget's clock as it ends (checkpoints: earlier)
+            if isinstance(cb, ExportableState):
+                trainer.state.stateful_callbacks[type(cb).__name__] = cb.state()
+        trainer.state.save_to_json(str(tmp / "trainer_state.json"))  # the whole log history: the learning curve
+        if is_lora(trainer.model):
+            trained_on(trainer.model).write(tmp)
+        for path in tmp.iterdir():
+            os.replace(path, out / path.name)
+    finally:
+        if main:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def trained_on(model) -> TrainedOn:

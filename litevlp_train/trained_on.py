@@ -13,6 +13,8 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from vimagen.writers import write_json_atomic
+
 CONFIG_KEY = "vimagen_trained_on"
 RECORD_FILE = "trained_on.json"  # beside a LoRA adapter, which has no model config.json
 
@@ -73,7 +75,7 @@ class TrainedOn:
 
     def write(self, directory: str | Path) -> None:
         """As RECORD_FILE (for a directory without a model config.json: a LoRA adapter's)."""
-        (Path(directory) / RECORD_FILE).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        write_json_atomic(Path(directory) / RECORD_FILE, self.to_dict())
 
     def to_dict(self) -> dict:
         d = asdict(self)

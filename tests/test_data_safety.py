@@ -218,17 +218,24 @@ def test_disk_full_in_make_tiny_is_one_line_and_leaves_nothing(disk_full, tmp_pa
 
 def test_disk_full_while_training_is_one_line_and_the_run_resumes(disk_full, tiny, conversion, tmp_path,
                                                                    monkeypatch):
-    import litevlp_train.train
+    from litevlp_train.train import LiteVLPTrainer
+
+    save_model = LiteVLPTrainer.save_model
+
+    def full_after_the_final_weights(self, output_dir=None, *args, **kwargs):
+        save_model(self, output_dir, *args, **kwargs)
+        if ".final.tmp-" in str(output_dir):  # the final model's staging, not a checkpoint
+            disk_full()
 
     out = tmp_path / "full"
     with monkeypatch.context() as m:
-        m.setattr(litevlp_train.train, "save_final", disk_full)
+        m.setattr(LiteVLPTrainer, "save_model", full_after_the_final_weights)
         result = train(data=conversion, model=tiny, out=out)
     # a run that got as far as training has printed the libraries' progress bars before it; the error is one line
     errors = [ln for ln in result.stderr.splitlines() if ln.startswith("error:")]
     assert result.exit_code == 1 and "Traceback" not in result.output, result.output
     assert len(errors) == 1 and "no space left" in errors[0] and result.stderr.rstrip().endswith(errors[0])
-    assert not (out / "model.safetensors").exists() and not (out / ".final.tmp").exists()
+    assert not (out / "model.safetensors").exists() and not list(out.glob(".final.tmp*"))  # the staging is gone
     again = train(data=conversion, model=tiny, out=out)  # the same command once there is room
     assert again.exit_code == 0, again.output
     assert (out / "model.safetensors").exists()

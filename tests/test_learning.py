@@ -91,7 +91,7 @@ def test_make_model_refuses_bad_sizes_in_one_line(tmp_path, argv, message):
     result = CliRunner().invoke(app, ["make-model", str(tmp_path / "m"), *argv])
     assert result.exit_code == 2
     assert message in result.output and len(result.output.strip().splitlines()) == 1, result.output
-    assert not (tmp_path / "m").exists() and not (tmp_path / "m.tmp").exists()
+    assert list(tmp_path.iterdir()) == []  # neither the model nor a temporary
 
 
 def test_make_model_refuses_a_non_empty_output(tmp_path):
