@@ -147,7 +147,9 @@ def main(argv: list[str] | None = None) -> None:
         spread_over_tasks,
     )
     from litevlp_train.model import LiteVLPForConditionalGeneration, freeze_vision
-    from litevlp_train.tiny import build_tokenizer, image_processor, set_corpus, template_corpus, tiny_config
+    from litevlp_train.presets import tiny_config
+    from litevlp_train.processor import image_processor
+    from litevlp_train.tokenizer import build_tokenizer, set_corpus, template_corpus
 
     if args.threads:
         torch.set_num_threads(args.threads)

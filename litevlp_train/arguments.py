@@ -19,8 +19,9 @@ from transformers import HfArgumentParser, TrainingArguments
 
 from vimagen.cliutil import UsageError
 
+from .constants import DEFAULT_EPS
 from .lora import DEFAULT_TARGETS as LORA_TARGETS
-from .moc import DEFAULT_EPS, SCOPES, MOCConfig
+from .moc import SCOPES, MOCConfig
 
 SEVERAL = "extend"  # argparse's action for a list option given once with several values or repeated
 

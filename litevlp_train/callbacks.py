@@ -24,7 +24,8 @@ import torch
 from transformers import TrainerCallback
 from transformers.trainer_callback import ExportableState
 
-from .data import IGNORE_INDEX, ChatEncoder, Encoded
+from .constants import IGNORE_INDEX
+from .data import ChatEncoder, Encoded
 from .trained_on import TrainedOn
 
 
@@ -337,7 +338,7 @@ class SaveProcessor(TrainerCallback):
 
     def on_save(self, args, state, control, **kwargs):
         if state.is_world_process_zero:
-            from .tiny import save_processor
+            from .processor import save_processor
 
             ckpt = Path(args.output_dir) / f"checkpoint-{state.global_step}"
             if ckpt.is_dir():

@@ -11,6 +11,8 @@ from rich.console import Console
 
 from vimagen.cliutil import UsageError, fail, one_line_errors
 
+from .constants import BLOCK, DEFAULT_EPS, check_tile_size
+
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   rich_markup_mode=None,  # plain help, as `vimagen` prints it
                   help="LiteVLP fine-tuning on vimagen's converted sets.")
@@ -70,7 +72,7 @@ def make_model(
     """Write a random InternVL-architecture checkpoint of the size you choose, with a tokenizer trained on the data."""
     from dataclasses import replace
 
-    from .tiny import PRESETS
+    from .presets import PRESETS
     from .tiny import make_model as make
 
     if preset not in PRESETS:
@@ -97,9 +99,7 @@ def make_tiny(
     """Write a tiny random InternVL checkpoint (tests, smoke runs): `make-model --preset tiny`."""
     from .tiny import make_tiny as make
 
-    if image_size <= 0 or image_size % 28:
-        fail(f"--image-size must be a positive multiple of 28 (got {image_size})")
-    try:
+    try:  # the size is checked before anything is written
         console.print(f"tiny checkpoint in {make(out, data, seed, image_size)}")
     except BAD_INPUT as err:
         fail(str(err))
@@ -119,7 +119,7 @@ def _parameters(path: Path) -> str:
 @one_line_errors()
 def moc_stats(
     data: list[Path] = typer.Option(..., "--data", help="A converted set; repeat for several."),
-    eps: float = typer.Option(1e-5, help="Static-block threshold on the normalised pixels."),
+    eps: float = typer.Option(DEFAULT_EPS, help="Static-block threshold on the normalised pixels."),
     scope: str = typer.Option("all", help="all (goal images take part) or observations."),
     image_size: int = typer.Option(448, help="Tile size (InternVL: 448)."),
     max_tiles: int = typer.Option(1, help="Tiles per image (1: one 448 tile)."),
@@ -136,17 +136,16 @@ def moc_stats(
         fail(f"--limit must be at least 1 (got {limit})")
     if max_tiles < 1:
         fail(f"--max-tiles must be at least 1 (got {max_tiles})")
-    if image_size <= 0 or image_size % 28:
-        fail(f"--image-size must be a positive multiple of 28 (got {image_size})")
     if not eps >= 0:
         fail(f"--eps must be >= 0 (got {eps})")
     try:
-        processor, block = None, 28
+        check_tile_size(image_size)
+        processor, block = None, BLOCK
         if model is not None:
             processor, image_size, block = checkpoint_geometry(model)
         stats = count(data, moc.MOCConfig(True, eps, scope), image_size, block, max_tiles, processor, limit)
         if processor is None:
-            from .tiny import image_processor
+            from .processor import image_processor
 
             processor = image_processor(image_size)
     except BAD_INPUT as err:

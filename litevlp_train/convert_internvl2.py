@@ -44,12 +44,6 @@ RENAMES = [
     (r"^language_model\.lm_head\.", "lm_head."),
 ]
 QKV = re.compile(r"^vision_model\.encoder\.layers\.(\d+)\.attn\.qkv\.(weight|bias)$")
-IMAGE_TOKENS = {
-    "start_image_token": "<img>",
-    "end_image_token": "</img>",
-    "context_image_token": "<IMG_CONTEXT>",
-    "video_token": "<video>",
-}
 
 
 def convert_state_dict(original: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -131,7 +125,8 @@ def convert(source: str | Path, out: str | Path) -> Path:
     from transformers import AutoTokenizer
 
     from .model import LiteVLPForConditionalGeneration
-    from .tiny import CHAT_TEMPLATE, IMAGE_MEAN, IMAGE_STD, save_processor
+    from .processor import image_processor, save_processor
+    from .tokenizer import CHAT_TEMPLATE, IMAGE_TOKENS
 
     source, out = Path(source), Path(out)
     if out.exists():
@@ -156,17 +151,8 @@ def convert(source: str | Path, out: str | Path) -> Path:
     missing = [k for k in missing if not k.startswith("moc_length_embedding")]
     if missing or unexpected:
         raise ModelError(f"weights do not fit the native model: missing {missing[:3]}, unexpected {unexpected[:3]}")
-    from transformers.models.got_ocr2.image_processing_pil_got_ocr2 import GotOcr2ImageProcessorPil
-
-    image_size = config.vision_config.image_size[0]
-    processor = GotOcr2ImageProcessorPil(
-        size={"height": image_size, "width": image_size},
-        crop_to_patches=False,
-        min_patches=original.get("min_dynamic_patch", 1),
-        max_patches=original.get("max_dynamic_patch", 12),
-        image_mean=IMAGE_MEAN,
-        image_std=IMAGE_STD,
-    )
+    processor = image_processor(config.vision_config.image_size[0], original.get("min_dynamic_patch", 1),
+                                original.get("max_dynamic_patch", 12))
     with atomic_dir(out) as tmp:
         model.save_pretrained(tmp)
         save_processor(tmp, tokenizer, processor, config.image_seq_length)

@@ -22,9 +22,9 @@ import torch
 from PIL import Image
 
 from . import moc
+from .constants import IGNORE_INDEX
 
 IMAGE_TAG = re.compile(r"<image(\d*)>")  # <imageK> (main sets) or <image> (aux sets, images in order)
-IGNORE_INDEX = -100
 
 
 class DataError(ValueError):

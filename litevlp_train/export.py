@@ -26,7 +26,7 @@ def export_serving(checkpoint: str | Path, out: str | Path) -> Path:
 
     from .data import ChatEncoder
     from .model import check_native
-    from .tiny import save_processor
+    from .processor import save_processor
 
     checkpoint, out = Path(checkpoint), Path(out)
     check_native(checkpoint)  # a LoRA adapter is told to merge first

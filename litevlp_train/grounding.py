@@ -18,9 +18,9 @@ import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
-IGNORE = -100
+from .constants import CURRENT_OBSERVATION_ROLES, IGNORE_INDEX
+
 BACKGROUND = 0
-OBSERVATION_ROLES = ("observation", "current")  # aux sets say observation; d-inbc / litevlp say current
 BOX = re.compile(r"<p>(.*?)</p> at <b>\(([-\d.]+), ([-\d.]+)\), \{([-\d.]+), ([-\d.]+)\}</b>")
 
 
@@ -115,8 +115,8 @@ def sample_targets(index: BoxIndex | None, episode: str, step: int, roles: Seque
     done = False
     for role, tiles in zip(roles, tile_counts):
         classes = None
-        if not done and role in OBSERVATION_ROLES and tiles == 1:
+        if not done and role in CURRENT_OBSERVATION_ROLES and tiles == 1:
             classes = index.targets(episode, step, grid)
             done = classes is not None
-        out += classes if classes is not None else [(IGNORE, IGNORE)] * (tiles * tokens_per_tile)
+        out += classes if classes is not None else [(IGNORE_INDEX, IGNORE_INDEX)] * (tiles * tokens_per_tile)
     return out if done else None

@@ -69,7 +69,7 @@ def merge(adapter: str | Path, out: str | Path, base: str | Path | None = None) 
 
     from .data import ChatEncoder
     from .model import load_model
-    from .tiny import save_processor
+    from .processor import save_processor
     from .trained_on import CONFIG_KEY, TrainedOn
 
     adapter, out = Path(adapter), Path(out)

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-SCOPES = ("all", "observations")
-OBSERVATION_ROLES = frozenset({"history", "current", "observation"})
-DEFAULT_EPS = 1e-5
+from .constants import DEFAULT_EPS, OBSERVATION_ROLES
+
+SCOPES = ("all", "observations")  # "observations": only the OBSERVATION_ROLES images are compared
 DEFAULT_MAX_RUN = 16
 
 

@@ -14,6 +14,7 @@ import torch
 from transformers import InternVLForConditionalGeneration
 
 from . import moc
+from .constants import IGNORE_INDEX
 
 
 class ModelError(ValueError):
@@ -95,13 +96,13 @@ class LiteVLPForConditionalGeneration(InternVLForConditionalGeneration):
 
     def grounding_loss(self, projected: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
         """Cross-entropy of the grounding head, texture and shape summed, over the labelled image tokens
-        (labels: (tokens, 2); -100 is ignored)."""
+        (labels: (tokens, 2); IGNORE_INDEX is ignored)."""
         logits = self.grounding_head(projected.to(self.grounding_head.weight.dtype)).float()
         labels = labels.to(logits.device)
         split = len(self.config.grounding_textures) + 1
         ce = torch.nn.functional.cross_entropy
-        loss = ce(logits[:, :split], labels[:, 0], ignore_index=-100) + ce(logits[:, split:], labels[:, 1],
-                                                                           ignore_index=-100)
+        loss = ce(logits[:, :split], labels[:, 0], ignore_index=IGNORE_INDEX) + ce(
+            logits[:, split:], labels[:, 1], ignore_index=IGNORE_INDEX)
         self.grounding_stats["loss_sum"] += float(loss.detach())
         self.grounding_stats["batches"] += 1
         return loss
@@ -122,7 +123,7 @@ class LiteVLPForConditionalGeneration(InternVLForConditionalGeneration):
         if inputs_embeds is None:
             inputs_embeds, projected = self._embed(input_ids, pixel_values, moc_keep, moc_lengths)
             if grounding_labels is not None and self.grounding_head is not None and projected is not None \
-                    and bool((grounding_labels != -100).any()):
+                    and bool((grounding_labels != IGNORE_INDEX).any()):
                 aux = self.grounding_loss(projected, grounding_labels)
             if pixel_values is not None and self.training:
                 image = int((input_ids == self.config.image_token_id).sum())

@@ -17,6 +17,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from . import moc
+from .constants import BLOCK
 from .data import conversation_shards, decode_images, prompt_order, row_turns, tile_images
 
 
@@ -41,12 +42,12 @@ def moc_stats(
     directories: Sequence[str | Path],
     config: moc.MOCConfig,
     image_size: int = 448,
-    block: int = 28,
+    block: int = BLOCK,
     max_tiles: int = 1,
     image_processor=None,
     limit: int | None = None,
 ) -> MOCStats:
-    from .tiny import image_processor as default_processor
+    from .processor import image_processor as default_processor
 
     processor = image_processor if image_processor is not None else default_processor(image_size)
     stats = MOCStats()

@@ -248,7 +248,7 @@ def save_final(trainer: Trainer, encoder: ChatEncoder, out: Path) -> None:
     from accelerate.utils import broadcast_object_list
     from transformers.trainer_callback import ExportableState
 
-    from .tiny import save_processor
+    from .processor import save_processor
 
     main = trainer.is_world_process_zero()
     if main:  # what a killed run left: only this trainer writes into OUT

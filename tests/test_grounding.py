@@ -13,8 +13,9 @@ from typer.testing import CliRunner
 from converters.convert import ConvertOptions, convert_dataset
 from litevlp_train.arguments import parse
 from litevlp_train.cli import app
+from litevlp_train.constants import IGNORE_INDEX
 from litevlp_train.data import ChatEncoder, Collator, ConversationDataset, DataError, load_sets
-from litevlp_train.grounding import BACKGROUND, IGNORE, Box, BoxIndex, sample_targets, split_name, token_targets
+from litevlp_train.grounding import BACKGROUND, Box, BoxIndex, sample_targets, split_name, token_targets
 from litevlp_train.model import load_model
 from litevlp_train.train import train
 
@@ -46,7 +47,7 @@ def test_the_index_reads_obj_det_answers_and_skips_prompt_assets():
     assert list(index.frames) == [("e", 0)]
     assert index.textures == ["blue", "yellow paisley"] and index.shapes == ["square", "triangle"]
     targets = sample_targets(index, "e", 0, ["prompt_asset", "current"], [1, 1], 16)
-    assert targets[:16] == [(IGNORE, IGNORE)] * 16  # the prompt asset is not the described frame
+    assert targets[:16] == [(IGNORE_INDEX, IGNORE_INDEX)] * 16  # the prompt asset is not the described frame
     assert targets[16 + 2 * 4 + 1] == (1, 1) and targets[16 + 3 * 4 + 3] == (2, 2)
     assert sample_targets(index, "e", 5, ["current"], [1], 16) is None  # a frame nobody described
 

@@ -358,7 +358,7 @@ def test_convert_internvl2_maps_the_original_layout(tiny, tmp_path):
     from transformers import AutoTokenizer
 
     from litevlp_train.convert_internvl2 import convert
-    from litevlp_train.tiny import tiny_config
+    from litevlp_train.presets import tiny_config
 
     tokenizer = AutoTokenizer.from_pretrained(tiny)
     config = tiny_config(tokenizer)
@@ -415,7 +415,8 @@ def assert_length_embedding_zero(model_or_file):
 
 
 def test_length_embedding_is_zero_on_a_freshly_built_model():
-    from litevlp_train.tiny import build_tokenizer, template_corpus, tiny_config
+    from litevlp_train.presets import tiny_config
+    from litevlp_train.tokenizer import build_tokenizer, template_corpus
 
     torch.manual_seed(0)
     model = LiteVLPForConditionalGeneration(tiny_config(build_tokenizer(template_corpus())))
@@ -437,7 +438,7 @@ def test_length_embedding_is_zero_after_convert_internvl2(tiny, tmp_path):
     from transformers import AutoTokenizer
 
     from litevlp_train.convert_internvl2 import convert
-    from litevlp_train.tiny import tiny_config
+    from litevlp_train.presets import tiny_config
 
     tokenizer = AutoTokenizer.from_pretrained(tiny)
     config = tiny_config(tokenizer)
@@ -467,7 +468,7 @@ def test_length_embedding_is_zero_after_loading_a_native_checkpoint_without_it(t
     from safetensors.torch import load_file
     from transformers import AutoTokenizer, InternVLForConditionalGeneration
 
-    from litevlp_train.tiny import tiny_config
+    from litevlp_train.presets import tiny_config
 
     torch.manual_seed(2)
     plain = InternVLForConditionalGeneration(tiny_config(AutoTokenizer.from_pretrained(tiny)))

@@ -15,7 +15,8 @@ CONFIGS = Path(__file__).resolve().parent.parent / "litevlp_train" / "configs"
 @pytest.fixture(scope="module")
 def tiny_model():
     from litevlp_train.model import LiteVLPForConditionalGeneration
-    from litevlp_train.tiny import build_tokenizer, template_corpus, tiny_config
+    from litevlp_train.presets import tiny_config
+    from litevlp_train.tokenizer import build_tokenizer, template_corpus
 
     return LiteVLPForConditionalGeneration(tiny_config(build_tokenizer(template_corpus())))
 
