@@ -191,29 +191,30 @@ def request_from_row(row):
 
 @pytest.fixture(scope="module")
 def overfit(litevlp_m, tiny, hf_cache, tmp_path_factory):
-    """The tiny model trained for 160 steps on 8 real litevlp-m samples (one batch)."""
+    """The tiny model trained for 100 steps on 4 real litevlp-m samples of 4-5 images (one batch). It repeats their
+    answers from step 80 on (measured; 160 steps on 8 samples took 4x the time)."""
     out = tmp_path_factory.mktemp("overfit") / "run"
     args = parse([
-        "--model", str(tiny), "--data", str(litevlp_m), "--output_dir", str(out), "--max_samples", "8",
-        "--max_steps", "160", "--per_device_train_batch_size", "8", "--learning_rate", "5e-3",
-        "--logging_steps", "40", "--save_steps", "1000", "--cache_dir", hf_cache, "--use_cpu", "True",
+        "--model", str(tiny), "--data", str(litevlp_m), "--output_dir", str(out), "--max_samples", "4",
+        "--max_steps", "100", "--per_device_train_batch_size", "4", "--learning_rate", "1e-2",
+        "--logging_steps", "50", "--save_steps", "1000", "--cache_dir", hf_cache, "--use_cpu", "True",
         "--seed", "0",
     ])
     train(*args)
     return out
 
 
-def test_overfit_eight_samples_then_greedy_generation_reproduces_the_answers(overfit, rows, encoder, tiny):
+def test_overfit_four_samples_then_greedy_generation_reproduces_the_answers(overfit, rows, encoder, tiny):
     from litevlp_train.policy import make_policy
 
-    # MOC was at work: the eight samples' batch loses image tokens (and trains their length embeddings).
+    # MOC was at work: the four samples' batch loses image tokens (and trains their length embeddings).
     batch = make_collator(load_model(tiny), encoder, moc.MOCConfig())(
-        [ConversationDataset(rows, encoder)[i] for i in range(8)]
+        [ConversationDataset(rows, encoder)[i] for i in range(4)]
     )
     assert 0 < int((~batch["moc_keep"]).sum()) < batch["moc_keep"].numel()
     assert (overfit / "model.safetensors").exists() and (overfit / "preprocessor_config.json").exists()
     policy = make_policy(str(overfit), device="cpu", seed=3)  # options that do not apply are ignored
-    for i in range(8):
+    for i in range(4):
         request = request_from_row(rows[i])
         _, answer = row_turns(rows[i])
         got = policy(request)
