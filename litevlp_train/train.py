@@ -1,8 +1,9 @@
 """Fine-tuning with the transformers `Trainer`: one GPU, several (torchrun / accelerate, FSDP or DeepSpeed) and CPU
-run this same code. Arguments are typed dataclasses parsed by `HfArgumentParser` (`arguments.py`); LiteVLP's recipe is the default
-(AdamW 0.9/0.999, lr 2e-5, weight decay 0.01, 3 % warm-up, cosine, 4 epochs). A run that is killed resumes from its
-last complete checkpoint when started again with the same OUT; checkpoints are native HF directories that
-`litevlp:CHECKPOINT` and `InternVLForConditionalGeneration.from_pretrained` load.
+run this same code. Arguments are the typed dataclasses of `arguments.py`, parsed once by `HfArgumentParser`;
+LiteVLP's recipe is the default (AdamW 0.9/0.999, lr 2e-5, weight decay 0.01, 3 % warm-up, cosine, 4 epochs). A run
+that is killed resumes from its last complete checkpoint when started again with the same OUT; checkpoints are
+native HF directories that `litevlp:CHECKPOINT` and `InternVLForConditionalGeneration.from_pretrained` load. What a
+run measures and logs is in `callbacks.py`.
 """
 
 from __future__ import annotations

@@ -136,22 +136,7 @@ def test_lora_trains_adapters_and_projector_resumes_after_kill_9_and_merges(tiny
     from litevlp_train.train import build
     from litevlp_train.trained_on import TrainedOn
 
-    # Only the adapters, the projector and MOC's length embedding train.
-    model = build(*parse(lora_argv(tiny, litevlp_m, tmp_path / "probe", hf_cache)))[0]
-    trainable = [n for n, p in model.named_parameters() if p.requires_grad]
-    assert trainable and all(
-        ".lora_A." in n or ".lora_B." in n or "multi_modal_projector.modules_to_save." in n
-        or "moc_length_embedding.modules_to_save." in n for n in trainable), trainable
-    assert any("language_model" in n and ".lora_A." in n for n in trainable)
-    assert not any("vision_tower" in n for n in trainable)
-
-    straight = tmp_path / "straight"
-    train(*parse(lora_argv(tiny, litevlp_m, straight, hf_cache)))
-    adapter = load_file(straight / "adapter_model.safetensors")
-    assert not (straight / "model.safetensors").exists() and not (straight / "config.json").exists()
-    assert any("multi_modal_projector" in k for k in adapter) and any("lora_B" in k for k in adapter)
-    assert any(v.abs().max() > 0 for k, v in adapter.items() if "lora_B" in k)  # B starts at zero: it trained
-
+    # The run to be killed starts first: its start-up (importing torch, transformers, peft) overlaps what follows.
     killed = tmp_path / "killed"
     script = tmp_path / "run.py"
     script.write_text(LORA_RUN)
@@ -159,6 +144,22 @@ def test_lora_trains_adapters_and_projector_resumes_after_kill_9_and_merges(tiny
     proc = subprocess.Popen([sys.executable, str(script), str(killed), *lora_argv(tiny, litevlp_m, killed, hf_cache)],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
+        # Only the adapters, the projector and MOC's length embedding train.
+        model = build(*parse(lora_argv(tiny, litevlp_m, tmp_path / "probe", hf_cache)))[0]
+        trainable = [n for n, p in model.named_parameters() if p.requires_grad]
+        assert trainable and all(
+            ".lora_A." in n or ".lora_B." in n or "multi_modal_projector.modules_to_save." in n
+            or "moc_length_embedding.modules_to_save." in n for n in trainable), trainable
+        assert any("language_model" in n and ".lora_A." in n for n in trainable)
+        assert not any("vision_tower" in n for n in trainable)
+
+        straight = tmp_path / "straight"
+        train(*parse(lora_argv(tiny, litevlp_m, straight, hf_cache)))
+        adapter = load_file(straight / "adapter_model.safetensors")
+        assert not (straight / "model.safetensors").exists() and not (straight / "config.json").exists()
+        assert any("multi_modal_projector" in k for k in adapter) and any("lora_B" in k for k in adapter)
+        assert any(v.abs().max() > 0 for k, v in adapter.items() if "lora_B" in k)  # B starts at zero: it trained
+
         deadline = time.monotonic() + 600
         while not (tmp_path / "at-step-3").exists():
             assert proc.poll() is None, "the run ended before step 3"
