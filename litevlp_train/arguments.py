@@ -101,6 +101,11 @@ class EvalArguments:
         if self.time_budget_minutes is not None and not 0 < self.time_budget_minutes < 1e6:
             raise UsageError(f"--time_budget_minutes must be a positive number (got {self.time_budget_minutes})")
 
+    @property
+    def tasks(self) -> list[str]:
+        """The closed-loop tasks, given as several values or comma lists."""
+        return [t for item in self.eval_tasks or () for t in item.split(",") if t]
+
 
 @dataclass
 class LiteVLPTrainingArguments(TrainingArguments):

@@ -39,11 +39,11 @@ def apply_lora(model, r: int, alpha: float, targets: str = DEFAULT_TARGETS, drop
     peft = require_peft()
     names = [t.strip() for t in targets.split(",") if t.strip()]
     if r < 1 or not names:
-        raise ModelError(f"--lora-r must be >= 1 and --lora-targets non-empty (got r={r}, targets={targets!r})")
+        raise ModelError(f"--lora_r must be >= 1 and --lora_targets non-empty (got r={r}, targets={targets!r})")
     llm = {n.rsplit(".", 1)[-1] for n, _ in model.model.language_model.named_modules()}
     unknown = [n for n in names if n not in llm]
     if unknown:
-        raise ModelError(f"--lora-targets {', '.join(unknown)}: no such layer in the LLM; choose among "
+        raise ModelError(f"--lora_targets {', '.join(unknown)}: no such layer in the LLM; choose among "
                          f"{DEFAULT_TARGETS}")
     config = peft.LoraConfig(
         r=r,
@@ -74,7 +74,7 @@ def merge(adapter: str | Path, out: str | Path, base: str | Path | None = None) 
 
     adapter, out = Path(adapter), Path(out)
     if not is_adapter(adapter):
-        raise ModelError(f"{adapter} holds no {ADAPTER_CONFIG}; give a directory from a LoRA run (--lora-r)")
+        raise ModelError(f"{adapter} holds no {ADAPTER_CONFIG}; give a directory from a LoRA run (--lora_r)")
     if out.exists():
         raise FileExistsError(f"{out} exists; choose another OUT or remove it")
     base = Path(base) if base is not None else Path(base_model_path(adapter))

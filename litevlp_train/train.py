@@ -196,10 +196,23 @@ def eval_callback(eval_args: EvalArguments, model, encoder: ChatEncoder, model_a
                                   model_args.moc_config), encoder)
     loop = None
     if eval_args.eval_tasks:
-        tasks = [t for item in eval_args.eval_tasks for t in item.split(",") if t]
-        loop = ClosedLoop(encoder, tasks, eval_args.eval_episodes, eval_args.eval_partition,
+        loop = ClosedLoop(encoder, eval_args.tasks, eval_args.eval_episodes, eval_args.eval_partition,
                           eval_args.eval_first_seed, eval_args.eval_format)
     return EvalDuringTraining(eval_args.eval_every, held_out, loop)
+
+
+def check_eval(eval_args: EvalArguments) -> None:
+    """What the evaluation during training reads, refused before the model loads (as --data is), not at the first
+    measurement: the --held_out sets (DataError), the --eval_tasks of --eval_partition and --eval_format (ValueError)."""
+    for directory in eval_args.held_out or ():
+        conversation_shards(directory)
+    if eval_args.eval_tasks:
+        from vimagen.evaluation.loop import EvalOptions
+        from vimagen.sim.episode import check_task
+
+        EvalOptions(format=eval_args.eval_format)
+        for task in eval_args.tasks:
+            check_task(task, eval_args.eval_partition)
 
 
 def train(model_args: ModelArguments, data_args: DataArguments, training_args: TrainingArguments,
@@ -213,8 +226,7 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
             f"torchrun --nproc_per_node {training_args.n_gpu} -m litevlp_train.cli train ... (or accelerate launch)"
         )
     eval_args = eval_args or EvalArguments()
-    for directory in eval_args.held_out or ():  # refused before the model loads, as --data is
-        conversation_shards(directory)
+    check_eval(eval_args)
     model, encoder, dataset, collator = build(model_args, data_args, training_args)
     if training_args.gradient_checkpointing:
         training_args.gradient_checkpointing_kwargs = {"use_reentrant": False}

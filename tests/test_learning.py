@@ -171,6 +171,11 @@ def test_unknown_set_and_bad_eval_options_are_refused(model, d_inbc, tmp_path):
     with pytest.raises(DataError, match="--sets obj_loc not in the data"):
         train(*parse(["--model", str(model), "--data", str(d_inbc), "--output_dir", str(tmp_path / "a"),
                       "--sets", "obj_loc", "--use_cpu", "True"]))
+    for bad, message in ((["--eval_tasks", "rotate,no_such_task"], "unknown task 'no_such_task'"),
+                         (["--eval_tasks", "rotate", "--eval_format", "llara"], "unknown format 'llara'")):
+        with pytest.raises(ValueError, match=message):  # before the model loads, not at the first measurement
+            train(*parse(["--model", str(model), "--data", str(d_inbc), "--output_dir", str(tmp_path / "a"),
+                          "--eval_every", "1", "--use_cpu", "True", *bad]))
     with pytest.raises(UsageError, match="--eval_every must be >= 0"):
         parse(["--model", str(model), "--data", str(d_inbc), "--output_dir", str(tmp_path / "b"),
                "--eval_every", "-1"])
