@@ -63,15 +63,7 @@ def base_model_path(adapter: str | Path) -> str:
 
 def merge(adapter: str | Path, out: str | Path, base: str | Path | None = None) -> Path:
     """Fold a LoRA run (a final directory or a checkpoint-N) into its base model; write a native checkpoint to
-    `out` (complete or absent: `writers.atomic_dir`)."""
-    require_peft()
-    from peft import PeftModel
-
-    from .data import ChatEncoder
-    from .model import load_model
-    from .processor import save_processor
-    from .trained_on import CONFIG_KEY, TrainedOn
-
+    `out` (complete or absent: `writers.atomic_dir`). The paths are checked before peft is imported."""
     adapter, out = Path(adapter), Path(out)
     if not is_adapter(adapter):
         raise ModelError(f"{adapter} holds no {ADAPTER_CONFIG}; give a directory from a LoRA run (--lora_r)")
@@ -80,6 +72,14 @@ def merge(adapter: str | Path, out: str | Path, base: str | Path | None = None) 
     base = Path(base) if base is not None else Path(base_model_path(adapter))
     if not (base / "config.json").exists():
         raise ModelError(f"the adapter's base model {base} is not there; give it with --base")
+    require_peft()
+    from peft import PeftModel
+
+    from .data import ChatEncoder
+    from .model import load_model
+    from .processor import save_processor
+    from .trained_on import CONFIG_KEY, TrainedOn
+
     model = PeftModel.from_pretrained(load_model(base), adapter).merge_and_unload()
     record = TrainedOn.read(adapter)
     if record is not None:
