@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> None:
     stages = Stages(work / "moc_parity.log")
     model = prepare(args, work, stages)
     figures = {name: train(args, work, stages, model, name, flag) for name, flag in (("moc", "--moc"),
-                                                                                     ("no-moc", "--no-moc"))}
+                                                                                     ("no-moc", "--no_moc"))}
     text = report(args, figures, stages)
     write_text_atomic(work / "report.md", text)
     write_text_atomic(work / "report.json", json.dumps(figures, indent=2, default=str))
@@ -106,7 +106,7 @@ def train(args: argparse.Namespace, work: Path, stages: Stages, model: Path, nam
     if not (run / "model.safetensors").exists():
         stages.run(f"train {name}", [
             "litevlp-train", "train", "--data", str(work / "litevlp-m"), "--model", str(model), "--out", str(run),
-            flag, "--max-tiles", str(args.max_tiles), "--freeze_vision", "False", "--max_steps", str(args.steps),
+            flag, "--max_tiles", str(args.max_tiles), "--freeze_vision", "False", "--max_steps", str(args.steps),
             "--per_device_train_batch_size", str(args.batch), "--learning_rate", str(args.lr), "--warmup_steps",
             "0.05", "--logging_steps", "25",
             "--save_steps", str(10 * args.steps), "--seed", str(args.seed), "--eval_every", str(args.steps // 3),

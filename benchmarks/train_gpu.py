@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> None:
     from rich.console import Console
 
     from litevlp_train import moc
-    from litevlp_train.train import make_collator
+    from litevlp_train.data import make_collator
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -171,7 +171,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def load_batch(args: argparse.Namespace):
     """The model config, the chat encoder, and `--batch` encoded samples spread over tasks (with their tasks)."""
     from litevlp_train.data import ChatEncoder, ConversationDataset, DataError, load_sets, spread_over_tasks
-    from litevlp_train.tiny import build_tokenizer, image_processor, set_corpus, template_corpus, tiny_config
+    from litevlp_train.presets import tiny_config
+    from litevlp_train.processor import image_processor
+    from litevlp_train.tokenizer import build_tokenizer, set_corpus, template_corpus
 
     try:
         tokenizer = build_tokenizer(list(template_corpus()) + list(set_corpus(args.data)),

@@ -51,7 +51,7 @@ def prepare(fmt: str, episodes: int, root: Path) -> tuple[LearnOptions, list[Pat
 
 def parsed(o: LearnOptions, data: list[Path], model: Path, out: Path, steps: int, extra: list[str]):
     """`litevlp-train train`'s arguments for learn.py's run, `steps` steps long, with no evaluation or saving."""
-    from litevlp_train.train import parse
+    from litevlp_train.arguments import parse
 
     return parse(["--model", str(model), "--data", *map(str, data), "--output_dir", str(out), "--moc",
                   str(o.uses_moc), *trainer_options(o, o.work), "--max_steps", str(steps), "--eval_every", "0",

@@ -22,9 +22,9 @@ import torch
 from PIL import Image
 
 from . import moc
+from .constants import IGNORE_INDEX
 
 IMAGE_TAG = re.compile(r"<image(\d*)>")  # <imageK> (main sets) or <image> (aux sets, images in order)
-IGNORE_INDEX = -100
 
 
 class DataError(ValueError):
@@ -350,3 +350,10 @@ class Collator:
                 [t for f, k in zip(features, keeps) for t in (f.grounding or [(IGNORE_INDEX, IGNORE_INDEX)] * k.numel())],
                 dtype=torch.long)  # (image tokens, 2)
         return out
+
+
+def make_collator(model, encoder: ChatEncoder, config: moc.MOCConfig, side: str = "right") -> Collator:
+    """The collator of a model (its MOC block) and its encoder; `side` "left" pads prompts for generation."""
+    return Collator(
+        encoder.tokenizer.pad_token_id, encoder.context_id, model.moc_block, config, encoder.image_seq_length, side
+    )

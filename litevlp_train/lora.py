@@ -13,6 +13,8 @@ import json
 import shutil
 from pathlib import Path
 
+from vimagen.writers import atomic_dir
+
 from .model import ModelError
 
 DEFAULT_TARGETS = "q_proj,k_proj,v_proj,o_proj,gate_proj,up_proj,down_proj"  # Qwen2's attention and MLP
@@ -37,11 +39,11 @@ def apply_lora(model, r: int, alpha: float, targets: str = DEFAULT_TARGETS, drop
     peft = require_peft()
     names = [t.strip() for t in targets.split(",") if t.strip()]
     if r < 1 or not names:
-        raise ModelError(f"--lora-r must be >= 1 and --lora-targets non-empty (got r={r}, targets={targets!r})")
+        raise ModelError(f"--lora_r must be >= 1 and --lora_targets non-empty (got r={r}, targets={targets!r})")
     llm = {n.rsplit(".", 1)[-1] for n, _ in model.model.language_model.named_modules()}
     unknown = [n for n in names if n not in llm]
     if unknown:
-        raise ModelError(f"--lora-targets {', '.join(unknown)}: no such layer in the LLM; choose among "
+        raise ModelError(f"--lora_targets {', '.join(unknown)}: no such layer in the LLM; choose among "
                          f"{DEFAULT_TARGETS}")
     config = peft.LoraConfig(
         r=r,
@@ -61,23 +63,23 @@ def base_model_path(adapter: str | Path) -> str:
 
 def merge(adapter: str | Path, out: str | Path, base: str | Path | None = None) -> Path:
     """Fold a LoRA run (a final directory or a checkpoint-N) into its base model; write a native checkpoint to
-    `out` (a temporary directory renamed at the end)."""
-    require_peft()
-    from peft import PeftModel
-
-    from .data import ChatEncoder
-    from .model import load_model
-    from .tiny import save_processor
-    from .trained_on import CONFIG_KEY, TrainedOn
-
+    `out` (complete or absent: `writers.atomic_dir`). The paths are checked before peft is imported."""
     adapter, out = Path(adapter), Path(out)
     if not is_adapter(adapter):
-        raise ModelError(f"{adapter} holds no {ADAPTER_CONFIG}; give a directory from a LoRA run (--lora-r)")
+        raise ModelError(f"{adapter} holds no {ADAPTER_CONFIG}; give a directory from a LoRA run (--lora_r)")
     if out.exists():
         raise FileExistsError(f"{out} exists; choose another OUT or remove it")
     base = Path(base) if base is not None else Path(base_model_path(adapter))
     if not (base / "config.json").exists():
         raise ModelError(f"the adapter's base model {base} is not there; give it with --base")
+    require_peft()
+    from peft import PeftModel
+
+    from .data import ChatEncoder
+    from .model import load_model
+    from .processor import save_processor
+    from .trained_on import CONFIG_KEY, TrainedOn
+
     model = PeftModel.from_pretrained(load_model(base), adapter).merge_and_unload()
     record = TrainedOn.read(adapter)
     if record is not None:
@@ -89,12 +91,9 @@ def merge(adapter: str | Path, out: str | Path, base: str | Path | None = None) 
     # The adapter directory has the run's tokenizer and image processor; tokens per tile are the base model's.
     encoder = ChatEncoder(AutoTokenizer.from_pretrained(adapter), load_image_processor(adapter),
                           read_image_seq_length(base))
-    tmp = out.with_name(out.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    model.save_pretrained(tmp)
-    if (base / "generation_config.json").exists() and not (tmp / "generation_config.json").exists():
-        shutil.copy(base / "generation_config.json", tmp / "generation_config.json")
-    save_processor(tmp, encoder.tokenizer, encoder.image_processor, encoder.image_seq_length)
-    tmp.rename(out)
+    with atomic_dir(out) as tmp:
+        model.save_pretrained(tmp)
+        if (base / "generation_config.json").exists() and not (tmp / "generation_config.json").exists():
+            shutil.copy(base / "generation_config.json", tmp / "generation_config.json")
+        save_processor(tmp, encoder.tokenizer, encoder.image_processor, encoder.image_seq_length)
     return out

@@ -1,8 +1,9 @@
 """Fine-tuning with the transformers `Trainer`: one GPU, several (torchrun / accelerate, FSDP or DeepSpeed) and CPU
-run this same code. Arguments are typed dataclasses parsed by `HfArgumentParser`; LiteVLP's recipe is the default
-(AdamW 0.9/0.999, lr 2e-5, weight decay 0.01, 3 % warm-up, cosine, 4 epochs). A run that is killed resumes from its
-last complete checkpoint when started again with the same OUT; checkpoints are native HF directories that
-`litevlp:CHECKPOINT` and `InternVLForConditionalGeneration.from_pretrained` load.
+run this same code. Arguments are the typed dataclasses of `arguments.py`, parsed once by `HfArgumentParser`;
+LiteVLP's recipe is the default (AdamW 0.9/0.999, lr 2e-5, weight decay 0.01, 3 % warm-up, cosine, 4 epochs). A run
+that is killed resumes from its last complete checkpoint when started again with the same OUT; checkpoints are
+native HF directories that `litevlp:CHECKPOINT` and `InternVLForConditionalGeneration.from_pretrained` load. What a
+run measures and logs is in `callbacks.py`.
 """
 
 from __future__ import annotations
@@ -10,186 +11,27 @@ from __future__ import annotations
 import os
 import shutil
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
-from transformers import Trainer, TrainerCallback, TrainingArguments
+from transformers import Trainer, TrainingArguments
 from transformers.trainer_callback import PrinterCallback, ProgressCallback
 
-from .data import ChatEncoder, Collator, ConversationDataset, DataError, load_sets
-from .lora import DEFAULT_TARGETS as LORA_TARGETS
-from .moc import DEFAULT_EPS, MOCConfig
-from .model import LiteVLPForConditionalGeneration, freeze_vision, load_model
+from vimagen.writers import temp_name
+
+from .arguments import DataArguments, EvalArguments, ModelArguments
+from .callbacks import (
+    ClosedLoop,
+    EvalDuringTraining,
+    HeldOutMetrics,
+    ProgressLine,
+    SaveProcessor,
+    StartClock,
+    TimeBudget,
+)
+from .data import ChatEncoder, ConversationDataset, DataError, conversation_shards, load_sets, make_collator
+from .model import freeze_vision, load_model
+from .outputs import FINAL_STAGING
 from .trained_on import CONFIG_KEY, TrainedOn
-
-
-@dataclass
-class ModelArguments:
-    model: str = field(metadata={"help": "Local native InternVL checkpoint directory (nothing is downloaded)."})
-    moc: bool = field(default=True, metadata={"help": "Multi-observation compression (--no_moc for the ablation)."})
-    moc_eps: float = field(default=DEFAULT_EPS, metadata={"help": "Static-block threshold (L2, normalised)."})
-    moc_scope: str = field(default="all", metadata={"help": "all (goal images take part) or observations."})
-    freeze_vision: bool = field(default=True, metadata={"help": "Keep the ViT frozen (LiteVLP's recipe)."})
-    attn_implementation: str | None = field(default=None, metadata={"help": "sdpa, flash_attention_2 or eager "
-                                                                          "(default: transformers' choice)."})
-    lora_r: int = field(default=0, metadata={"help": "LoRA rank on the LLM (0: full fine-tuning); needs peft."})
-    lora_alpha: float = field(default=32.0, metadata={"help": "LoRA scaling numerator (scale = alpha / r)."})
-    lora_targets: str = field(default=LORA_TARGETS, metadata={"help": "The LLM's linear layers that get adapters."})
-    lora_dropout: float = field(default=0.0, metadata={"help": "Dropout on the adapters' input."})
-    grounding_weight: float = field(default=0.0, metadata={
-        "help": "Weight of the image-token grounding loss (litevlp_train.grounding: each observation token names the "
-                "texture and shape of the object centred in it, from the data's obj_det rows); 0: off."})
-
-    @property
-    def moc_config(self) -> MOCConfig:
-        return MOCConfig(self.moc, self.moc_eps, self.moc_scope)
-
-
-@dataclass
-class DataArguments:
-    data: list[str] = field(metadata={"help": "Converted sets (`vimagen convert` outputs) to mix; several allowed."})
-    max_tiles: int = field(default=1, metadata={"help": "1: each image is one 448 tile; >1: dynamic tiling."})
-    max_samples: int | None = field(default=None, metadata={"help": "Train on the first N samples only."})
-    sets: list[str] | None = field(
-        default=None, metadata={"help": "Keep only these sets of the data (e.g. d-inbc obj_loc obj_det); default all."}
-    )
-    cache_dir: str | None = field(default=None, metadata={"help": "Where `datasets` keeps its Arrow cache."})
-    image_cache_mb: float = field(default=0.0, metadata={
-        "help": "Keep the processed tiles of up to this many MB of images in memory (each frame is decoded and "
-                "processed once, not at every use); 0: off."})
-
-
-@dataclass
-class EvalArguments:
-    """Evaluation during training (figures logged through Trainer.log; see litevlp_train.callbacks)."""
-
-    eval_every: int = field(default=0, metadata={"help": "Every N steps (and at the end) measure; 0: never."})
-    eval_tasks: list[str] | None = field(
-        default=None, metadata={"help": "Closed-loop tasks (L1 seeds from --eval_first_seed); none: no closed loop."}
-    )
-    eval_episodes: int = field(default=3, metadata={"help": "Closed-loop episodes per task at each measurement."})
-    eval_partition: str = field(default="L1", metadata={"help": "Partition of the closed-loop episodes."})
-    eval_first_seed: int = field(default=200_000, metadata={"help": "First seed of the closed-loop episodes."})
-    eval_format: str = field(default="d-inbc", metadata={"help": "Request format of the closed-loop episodes."})
-    held_out: list[str] | None = field(
-        default=None, metadata={"help": "Converted set(s) of other episodes: teacher-forced held-out figures."}
-    )
-    held_out_samples: int = field(default=64, metadata={"help": "Held-out samples used (spread over the set)."})
-    time_budget_minutes: float | None = field(
-        default=None, metadata={"help": "Stop training after this many minutes (the final model is written)."}
-    )
-
-    def __post_init__(self):
-        if self.eval_every < 0 or self.eval_episodes < 1 or self.held_out_samples < 1:
-            raise DataError("--eval_every must be >= 0, --eval_episodes and --held_out_samples >= 1")
-        if self.time_budget_minutes is not None and not 0 < self.time_budget_minutes < 1e6:
-            raise DataError(f"--time_budget_minutes must be a positive number (got {self.time_budget_minutes})")
-
-
-@dataclass
-class LiteVLPTrainingArguments(TrainingArguments):
-    """TrainingArguments with LiteVLP's recipe as defaults."""
-
-    learning_rate: float = 2e-5
-    weight_decay: float = 0.01
-    adam_beta1: float = 0.9
-    adam_beta2: float = 0.999
-    warmup_steps: float = 0.03  # below 1: a ratio of the training steps
-    lr_scheduler_type: str = "cosine"
-    num_train_epochs: float = 4.0
-    logging_steps: float = 10
-    save_steps: float = 500
-    save_total_limit: int | None = 2
-    remove_unused_columns: bool = False  # the collator's fields (pixel_values, moc_*) reach the model
-    disable_tqdm: bool = True  # the rich progress line replaces tqdm
-
-
-def log_console():
-    """stdout as rich sees it, but a log file or a pipe gets whole lines (rich would wrap them at 80 columns)."""
-    import sys
-
-    from rich.console import Console
-
-    from vimagen.cliutil import LOG_WIDTH
-
-    return Console() if sys.stdout.isatty() else Console(width=LOG_WIDTH, soft_wrap=True)
-
-
-class ProgressLine(TrainerCallback):
-    """A rich progress bar with loss, learning rate, tokens/s and MOC's drop rate (the figures `LiteVLPTrainer.log`
-    adds), on the main process."""
-
-    def __init__(self, moc_enabled: bool = True):
-        self.moc_enabled = moc_enabled
-        self.progress = None
-        self.task = None
-
-    def on_train_begin(self, args, state, control, **kwargs):
-        if not state.is_world_process_zero:
-            return
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-        self.progress = Progress(
-            TextColumn("[bold]train"),
-            BarColumn(),
-            TextColumn("{task.completed}/{task.total}"),
-            TextColumn("{task.fields[line]}"),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            console=log_console(),
-        )
-        self.progress.start()
-        self.task = self.progress.add_task("train", total=state.max_steps, completed=state.global_step, line="")
-
-    def on_step_end(self, args, state, control, **kwargs):
-        if self.progress is not None:
-            self.progress.update(self.task, completed=state.global_step)
-
-    def on_log(self, args, state, control, logs=None, **kwargs):
-        if self.progress is None or not logs:
-            return
-        parts = [f"epoch {state.epoch or 0:.2f}"]
-        if "loss" in logs:
-            parts.append(f"loss {logs['loss']:.4f}")
-        if "learning_rate" in logs:
-            parts.append(f"lr {logs['learning_rate']:.2e}")
-        if "tokens_per_second" in logs:
-            parts.append(f"{logs['tokens_per_second']:,.0f} tok/s")
-        if not self.moc_enabled:
-            parts.append("MOC off")
-        elif "moc_drop_rate" in logs:
-            parts.append(f"MOC drop {logs['moc_drop_rate']:.1%}")
-        if "train_loss" in logs:
-            parts.append(f"train loss {logs['train_loss']:.4f}")
-        parts += [f"{k[5:]} {v:.3g}" for k, v in logs.items() if k.startswith("eval_") and isinstance(v, float)]
-        line = " · ".join(parts)
-        self.progress.update(self.task, line=line)
-        self.progress.console.print(f"[dim]{time.strftime('%H:%M:%S')}[/dim] step {state.global_step}: {line}")
-
-    def on_train_end(self, args, state, control, **kwargs):
-        if self.progress is not None:
-            self.progress.stop()
-            self.progress = None
-
-
-class SaveProcessor(TrainerCallback):
-    """Every checkpoint gets the image processor and processor_config.json next to the tokenizer, so that it is a
-    complete native checkpoint by itself."""
-
-    def __init__(self, encoder: ChatEncoder, record: TrainedOn | None = None):
-        self.encoder = encoder
-        self.record = record  # a LoRA run's (its adapter directories have no model config.json)
-
-    def on_save(self, args, state, control, **kwargs):
-        if state.is_world_process_zero:
-            from .tiny import save_processor
-
-            ckpt = Path(args.output_dir) / f"checkpoint-{state.global_step}"
-            if ckpt.is_dir():
-                enc = self.encoder
-                save_processor(ckpt, enc.tokenizer, enc.image_processor, enc.image_seq_length)
-                if self.record is not None:
-                    self.record.write(ckpt)
 
 
 class LiteVLPTrainer(Trainer):
@@ -205,6 +47,12 @@ class LiteVLPTrainer(Trainer):
         loaded = type(target).from_pretrained(resume_from_checkpoint, dtype=dtype)
         target.load_state_dict(loaded.state_dict(), strict=True)
 
+    def start_figures(self) -> None:
+        """Count the first tokens/s figure from now: called when training begins (`callbacks.StartClock`), so the
+        time spent building the model and the data is not counted."""
+        stats = getattr(unwrap(self.model), "moc_stats", None)
+        if stats is not None:
+            self._figures_since = (time.perf_counter(), [stats["tokens"], stats["image_tokens"], stats["kept_tokens"]])
 
     def log(self, logs: dict[str, float], start_time: float | None = None) -> None:
         """Adds, since the last log: `tokens_per_second` (real tokens the LLM saw, after MOC, all processes),
@@ -250,19 +98,6 @@ class LiteVLPTrainer(Trainer):
         return super()._get_train_sampler(train_dataset)
 
 
-class StartClock(TrainerCallback):
-    """Marks the start of training for the first tokens/s figure."""
-
-    def __init__(self, trainer: LiteVLPTrainer):
-        self.trainer = trainer
-
-    def on_train_begin(self, args, state, control, **kwargs):
-        stats = getattr(unwrap(self.trainer.model), "moc_stats", None)
-        if stats is not None:
-            self.trainer._figures_since = (time.perf_counter(), [stats["tokens"], stats["image_tokens"],
-                                                                 stats["kept_tokens"]])
-
-
 def unwrap(model):
     return getattr(model, "module", model)
 
@@ -283,8 +118,18 @@ def last_checkpoint(out: Path) -> str | None:
 
 def build(model_args: ModelArguments, data_args: DataArguments, training_args: TrainingArguments,
           eval_args: EvalArguments | None = None):
-    """The model, encoder, dataset and collator of a run (shared by `train` and the benchmarks)."""
-    rows = load_sets(data_args.data, cache_dir=data_args.cache_dir)  # bad data fails before the model loads
+    """The model, encoder, dataset and collator of a run (shared by `train` and the benchmarks). What the data can
+    refuse is refused before the model loads."""
+    rows = load_sets(data_args.data, cache_dir=data_args.cache_dir)
+    index = grounding_index(rows, model_args.grounding_weight, data_args.max_tiles)  # before --sets (see there)
+    if data_args.sets:
+        rows = select_sets(rows, data_args.sets)
+    if data_args.max_samples is not None:
+        rows = rows.select(range(min(data_args.max_samples, len(rows))))
+    if model_args.lora_r:
+        from .lora import require_peft
+
+        require_peft()
     # float32 master weights; --bf16 trains under autocast
     model = load_model(model_args.model, attn_implementation=model_args.attn_implementation)
     # Every checkpoint's config.json says what the model learned (the litevlp: policy's request defaults).
@@ -292,23 +137,8 @@ def build(model_args: ModelArguments, data_args: DataArguments, training_args: T
     if model_args.freeze_vision:
         freeze_vision(model)
     encoder = ChatEncoder.from_pretrained(model_args.model, data_args.max_tiles)
-    index = None
-    if model_args.grounding_weight < 0:
-        raise DataError(f"--grounding_weight must be >= 0 (got {model_args.grounding_weight})")
-    if model_args.grounding_weight > 0:
-        from .grounding import BoxIndex
-
-        if data_args.max_tiles != 1:
-            raise DataError("--grounding_weight needs --max_tiles 1 (its targets are one tile's token grid)")
-        index = BoxIndex.from_rows(rows)  # before --sets: obj_det describes the frames whether trained on or not
-        if not index:
-            raise DataError("--grounding_weight needs obj_det rows in --data (convert the episodes with --format "
-                            "aux-b and add that set)")
+    if index is not None:
         model.add_grounding_head(index.textures, index.shapes, model_args.grounding_weight)
-    if data_args.sets:
-        rows = select_sets(rows, data_args.sets)
-    if data_args.max_samples is not None:
-        rows = rows.select(range(min(data_args.max_samples, len(rows))))
     collator = make_collator(model, encoder, model_args.moc_config)
     if model_args.lora_r:
         from transformers import set_seed
@@ -319,6 +149,22 @@ def build(model_args: ModelArguments, data_args: DataArguments, training_args: T
         model = apply_lora(model, model_args.lora_r, model_args.lora_alpha, model_args.lora_targets,
                            model_args.lora_dropout)
     return model, encoder, ConversationDataset(rows, encoder, index, data_args.image_cache_mb), collator
+
+
+def grounding_index(rows, weight: float, max_tiles: int):
+    """The obj_det boxes the grounding loss learns from, or None with --grounding_weight 0. Read from every row, not
+    only those of --sets: obj_det describes the frames whether it is trained on or not. Raises DataError."""
+    if not weight:
+        return None
+    from .grounding import BoxIndex
+
+    if max_tiles != 1:
+        raise DataError("--grounding_weight needs --max_tiles 1 (its targets are one tile's token grid)")
+    index = BoxIndex.from_rows(rows)
+    if not index:
+        raise DataError("--grounding_weight needs obj_det rows in --data (convert the episodes with --format "
+                        "aux-b and add that set)")
+    return index
 
 
 def select_sets(rows, sets: list[str]):
@@ -332,19 +178,11 @@ def select_sets(rows, sets: list[str]):
     return rows.filter(lambda name: name in wanted, input_columns="set")
 
 
-def make_collator(model: LiteVLPForConditionalGeneration, encoder: ChatEncoder, config: MOCConfig, side="right"):
-    return Collator(
-        encoder.tokenizer.pad_token_id, encoder.context_id, model.moc_block, config, encoder.image_seq_length, side
-    )
-
-
 def eval_callback(eval_args: EvalArguments, model, encoder: ChatEncoder, model_args: ModelArguments,
                   data_args: DataArguments):
     """The evaluation-during-training callback the options ask for (None when they ask for none)."""
     if not eval_args.eval_every or not (eval_args.eval_tasks or eval_args.held_out):
         return None
-    from .callbacks import ClosedLoop, EvalDuringTraining, HeldOutMetrics
-
     held_out = None
     if eval_args.held_out:
         rows = load_sets(eval_args.held_out)
@@ -358,10 +196,23 @@ def eval_callback(eval_args: EvalArguments, model, encoder: ChatEncoder, model_a
                                   model_args.moc_config), encoder)
     loop = None
     if eval_args.eval_tasks:
-        tasks = [t for item in eval_args.eval_tasks for t in item.split(",") if t]
-        loop = ClosedLoop(encoder, tasks, eval_args.eval_episodes, eval_args.eval_partition,
+        loop = ClosedLoop(encoder, eval_args.tasks, eval_args.eval_episodes, eval_args.eval_partition,
                           eval_args.eval_first_seed, eval_args.eval_format)
     return EvalDuringTraining(eval_args.eval_every, held_out, loop)
+
+
+def check_eval(eval_args: EvalArguments) -> None:
+    """What the evaluation during training reads, refused before the model loads (as --data is), not at the first
+    measurement: the --held_out sets (DataError), the --eval_tasks of --eval_partition and --eval_format (ValueError)."""
+    for directory in eval_args.held_out or ():
+        conversation_shards(directory)
+    if eval_args.eval_tasks:
+        from vimagen.evaluation.loop import EvalOptions
+        from vimagen.sim.episode import check_task
+
+        EvalOptions(format=eval_args.eval_format)
+        for task in eval_args.tasks:
+            check_task(task, eval_args.eval_partition)
 
 
 def train(model_args: ModelArguments, data_args: DataArguments, training_args: TrainingArguments,
@@ -374,6 +225,8 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
             f"{training_args.n_gpu} GPUs in one process; launch one process per GPU: "
             f"torchrun --nproc_per_node {training_args.n_gpu} -m litevlp_train.cli train ... (or accelerate launch)"
         )
+    eval_args = eval_args or EvalArguments()
+    check_eval(eval_args)
     model, encoder, dataset, collator = build(model_args, data_args, training_args)
     if training_args.gradient_checkpointing:
         training_args.gradient_checkpointing_kwargs = {"use_reentrant": False}
@@ -389,13 +242,10 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
     trainer.remove_callback(ProgressCallback)
     trainer.add_callback(StartClock(trainer))
     trainer.add_callback(ProgressLine(model_args.moc))
-    eval_args = eval_args or EvalArguments()
     during = eval_callback(eval_args, model, encoder, model_args, data_args)
     if during is not None:
         trainer.add_callback(during.attach(trainer))
     if eval_args.time_budget_minutes is not None:
-        from .callbacks import TimeBudget
-
         trainer.add_callback(TimeBudget(eval_args.time_budget_minutes))
     trainer.train(resume_from_checkpoint=last_checkpoint(out))
     save_final(trainer, encoder, out)
@@ -403,36 +253,38 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
 
 
 def save_final(trainer: Trainer, encoder: ChatEncoder, out: Path) -> None:
-    """The final model into OUT itself, written to a temporary directory first, then moved file by file. Every
-    process calls it (FSDP and DeepSpeed gather the weights); the main one writes."""
+    """The final model into OUT itself. It is written first to a hidden staging directory in OUT named by the house's
+    rule (`writers.temp_name`: the main process's own, removed if anything fails), then moved in file by file: OUT
+    holds the run's checkpoints and record, which renaming a directory onto it would replace. The run counts as
+    finished only once `outputs.finish_output` marks it. Every process calls this (FSDP and DeepSpeed gather the
+    weights) with the main process's staging name; the main one writes."""
+    from accelerate.utils import broadcast_object_list
     from transformers.trainer_callback import ExportableState
 
-    from .tiny import save_processor
+    from .processor import save_processor
 
-    tmp = out / ".final.tmp"
-    if trainer.is_world_process_zero():
-        shutil.rmtree(tmp, ignore_errors=True)
-    trainer.save_model(str(tmp))
-    if not trainer.is_world_process_zero():
-        return
-    save_processor(tmp, encoder.tokenizer, encoder.image_processor, encoder.image_seq_length)
-    for cb in trainer.callback_handler.callbacks:  # the time budget's clock as it ends (checkpoints hold earlier ones)
-        if isinstance(cb, ExportableState):
-            trainer.state.stateful_callbacks[type(cb).__name__] = cb.state()
-    trainer.state.save_to_json(str(tmp / "trainer_state.json"))  # the whole log history: the learning curve
-    if is_lora(trainer.model):
-        trained_on(trainer.model).write(tmp)
-    for path in tmp.iterdir():
-        os.replace(path, out / path.name)
-    tmp.rmdir()
+    main = trainer.is_world_process_zero()
+    if main:  # what a killed run left: only this trainer writes into OUT
+        for stale in [*out.glob(f".{FINAL_STAGING}.tmp-*"), out / ".final.tmp"]:
+            shutil.rmtree(stale, ignore_errors=True)
+    tmp = Path(broadcast_object_list([str(temp_name(out / FINAL_STAGING))], from_process=0)[0])
+    try:
+        trainer.save_model(str(tmp))
+        if not main:
+            return
+        save_processor(tmp, encoder.tokenizer, encoder.image_processor, encoder.image_seq_length)
+        for cb in trainer.callback_handler.callbacks:  # the time budget's clock as it ends (checkpoints: earlier)
+            if isinstance(cb, ExportableState):
+                trainer.state.stateful_callbacks[type(cb).__name__] = cb.state()
+        trainer.state.save_to_json(str(tmp / "trainer_state.json"))  # the whole log history: the learning curve
+        if is_lora(trainer.model):
+            trained_on(trainer.model).write(tmp)
+        for path in tmp.iterdir():
+            os.replace(path, out / path.name)
+    finally:
+        if main:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def trained_on(model) -> TrainedOn:
     return TrainedOn.from_dict(getattr(unwrap(model).config, CONFIG_KEY))
-
-
-def parse(argv: list[str]) -> tuple[ModelArguments, DataArguments, LiteVLPTrainingArguments, EvalArguments]:
-    from transformers import HfArgumentParser
-
-    parser = HfArgumentParser((ModelArguments, DataArguments, LiteVLPTrainingArguments, EvalArguments))
-    return parser.parse_args_into_dataclasses(args=argv)

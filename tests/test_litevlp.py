@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 
 from converters.parse import parse_answer
 from litevlp_train import moc
+from litevlp_train.arguments import parse
 from litevlp_train.cli import app
 from litevlp_train.data import (
     IGNORE_INDEX,
@@ -20,11 +21,12 @@ from litevlp_train.data import (
     DataError,
     decode_images,
     load_sets,
+    make_collator,
     prompt_order,
     row_turns,
 )
 from litevlp_train.model import LiteVLPForConditionalGeneration, ModelError, freeze_vision, load_model
-from litevlp_train.train import make_collator, parse, train
+from litevlp_train.train import train
 
 
 @pytest.fixture(scope="module")
@@ -189,29 +191,30 @@ def request_from_row(row):
 
 @pytest.fixture(scope="module")
 def overfit(litevlp_m, tiny, hf_cache, tmp_path_factory):
-    """The tiny model trained for 160 steps on 8 real litevlp-m samples (one batch)."""
+    """The tiny model trained for 100 steps on 4 real litevlp-m samples of 4-5 images (one batch). It repeats their
+    answers from step 80 on (measured; 160 steps on 8 samples took 4x the time)."""
     out = tmp_path_factory.mktemp("overfit") / "run"
     args = parse([
-        "--model", str(tiny), "--data", str(litevlp_m), "--output_dir", str(out), "--max_samples", "8",
-        "--max_steps", "160", "--per_device_train_batch_size", "8", "--learning_rate", "5e-3",
-        "--logging_steps", "40", "--save_steps", "1000", "--cache_dir", hf_cache, "--use_cpu", "True",
+        "--model", str(tiny), "--data", str(litevlp_m), "--output_dir", str(out), "--max_samples", "4",
+        "--max_steps", "100", "--per_device_train_batch_size", "4", "--learning_rate", "1e-2",
+        "--logging_steps", "50", "--save_steps", "1000", "--cache_dir", hf_cache, "--use_cpu", "True",
         "--seed", "0",
     ])
     train(*args)
     return out
 
 
-def test_overfit_eight_samples_then_greedy_generation_reproduces_the_answers(overfit, rows, encoder, tiny):
+def test_overfit_four_samples_then_greedy_generation_reproduces_the_answers(overfit, rows, encoder, tiny):
     from litevlp_train.policy import make_policy
 
-    # MOC was at work: the eight samples' batch loses image tokens (and trains their length embeddings).
+    # MOC was at work: the four samples' batch loses image tokens (and trains their length embeddings).
     batch = make_collator(load_model(tiny), encoder, moc.MOCConfig())(
-        [ConversationDataset(rows, encoder)[i] for i in range(8)]
+        [ConversationDataset(rows, encoder)[i] for i in range(4)]
     )
     assert 0 < int((~batch["moc_keep"]).sum()) < batch["moc_keep"].numel()
     assert (overfit / "model.safetensors").exists() and (overfit / "preprocessor_config.json").exists()
     policy = make_policy(str(overfit), device="cpu", seed=3)  # options that do not apply are ignored
-    for i in range(8):
+    for i in range(4):
         request = request_from_row(rows[i])
         _, answer = row_turns(rows[i])
         got = policy(request)
@@ -224,9 +227,8 @@ def test_vimagen_eval_runs_the_litevlp_policy_end_to_end(overfit, tmp_path):
     pytest.importorskip("vimagen.evaluation.policies")
     import pyarrow.parquet as pq
 
-    from vimagen.cli import app as vimagen_app
-
     from litevlp_train.trained_on import TrainedOn
+    from vimagen.cli import app as vimagen_app
 
     # The checkpoint records what it was trained on; eval defaults to it (no --format given).
     assert TrainedOn.read(overfit) == TrainedOn("litevlp-m", "collection", 4, ("litevlp-m",))
@@ -310,13 +312,13 @@ def test_cli_make_tiny_moc_stats_and_errors(litevlp_m, tmp_path):
     assert result.exit_code == 0, result.output
     assert (tmp_path / "t" / "model.safetensors").exists()
     again = runner.invoke(app, ["make-tiny", str(tmp_path / "t")])
-    assert again.exit_code == 1 and "not empty" in again.output
+    assert again.exit_code == 2 and "not empty" in again.output
     stats = runner.invoke(app, ["moc-stats", "--data", str(litevlp_m), "--limit", "6"])
     assert stats.exit_code == 0, stats.output
     assert "reduction" in stats.output and "all" in stats.output
     bad = runner.invoke(app, ["train", "--data", str(tmp_path), "--model", str(tmp_path / "t"), "--out",
                               str(tmp_path / "o")])
-    assert bad.exit_code == 1 and "meta.json not found" in bad.output
+    assert bad.exit_code == 2 and "meta.json not found" in bad.output
     assert not (tmp_path / "o").exists()
 
 
@@ -357,7 +359,7 @@ def test_convert_internvl2_maps_the_original_layout(tiny, tmp_path):
     from transformers import AutoTokenizer
 
     from litevlp_train.convert_internvl2 import convert
-    from litevlp_train.tiny import tiny_config
+    from litevlp_train.presets import tiny_config
 
     tokenizer = AutoTokenizer.from_pretrained(tiny)
     config = tiny_config(tokenizer)
@@ -395,7 +397,7 @@ def test_convert_internvl2_maps_the_original_layout(tiny, tmp_path):
     with pytest.raises(FileExistsError):
         convert(source, native)
     bad = runner_invoke(["convert-internvl2", str(tiny), str(tmp_path / "x")])
-    assert bad.exit_code == 1 and "not an original InternVL2" in bad.output
+    assert bad.exit_code == 2 and "not an original InternVL2" in bad.output
 
 
 def runner_invoke(args):
@@ -414,7 +416,8 @@ def assert_length_embedding_zero(model_or_file):
 
 
 def test_length_embedding_is_zero_on_a_freshly_built_model():
-    from litevlp_train.tiny import build_tokenizer, template_corpus, tiny_config
+    from litevlp_train.presets import tiny_config
+    from litevlp_train.tokenizer import build_tokenizer, template_corpus
 
     torch.manual_seed(0)
     model = LiteVLPForConditionalGeneration(tiny_config(build_tokenizer(template_corpus())))
@@ -436,7 +439,7 @@ def test_length_embedding_is_zero_after_convert_internvl2(tiny, tmp_path):
     from transformers import AutoTokenizer
 
     from litevlp_train.convert_internvl2 import convert
-    from litevlp_train.tiny import tiny_config
+    from litevlp_train.presets import tiny_config
 
     tokenizer = AutoTokenizer.from_pretrained(tiny)
     config = tiny_config(tokenizer)
@@ -466,7 +469,7 @@ def test_length_embedding_is_zero_after_loading_a_native_checkpoint_without_it(t
     from safetensors.torch import load_file
     from transformers import AutoTokenizer, InternVLForConditionalGeneration
 
-    from litevlp_train.tiny import tiny_config
+    from litevlp_train.presets import tiny_config
 
     torch.manual_seed(2)
     plain = InternVLForConditionalGeneration(tiny_config(AutoTokenizer.from_pretrained(tiny)))

@@ -15,13 +15,14 @@ CONFIGS = Path(__file__).resolve().parent.parent / "litevlp_train" / "configs"
 @pytest.fixture(scope="module")
 def tiny_model():
     from litevlp_train.model import LiteVLPForConditionalGeneration
-    from litevlp_train.tiny import build_tokenizer, template_corpus, tiny_config
+    from litevlp_train.presets import tiny_config
+    from litevlp_train.tokenizer import build_tokenizer, template_corpus
 
     return LiteVLPForConditionalGeneration(tiny_config(build_tokenizer(template_corpus())))
 
 
 def training_args(tmp_path, *extra):
-    from litevlp_train.train import parse
+    from litevlp_train.arguments import parse
 
     return parse(["--model", "M", "--data", "D", "--output_dir", str(tmp_path), "--use_cpu", "True",
                   "--learning_rate", "3e-5", "--per_device_train_batch_size", "2", "--gradient_accumulation_steps",

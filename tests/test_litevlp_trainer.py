@@ -7,8 +7,9 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("transformers")
 pytestmark = pytest.mark.usefixtures("one_thread")
 
+from litevlp_train.arguments import parse
 from litevlp_train.data import ChatEncoder, ConversationDataset, load_sets
-from litevlp_train.train import parse, train
+from litevlp_train.train import train
 
 
 def run_args(tiny, data, out, hf_cache, *extra):
@@ -71,9 +72,9 @@ def test_moc_stats_with_a_checkpoint_counts_what_its_training_drops(tiny, litevl
 
     from litevlp_train import moc
     from litevlp_train.cli import app
+    from litevlp_train.data import make_collator
     from litevlp_train.model import load_model
     from litevlp_train.stats import checkpoint_geometry, moc_stats
-    from litevlp_train.train import make_collator
 
     processor, size, block = checkpoint_geometry(tiny)
     encoder = ChatEncoder.from_pretrained(tiny)
@@ -92,7 +93,8 @@ LORA_RUN = """
 import sys, time, torch
 torch.set_num_threads(1)
 from litevlp_train.model import LiteVLPForConditionalGeneration
-from litevlp_train.train import parse, train
+from litevlp_train.arguments import parse
+from litevlp_train.train import train
 from pathlib import Path
 
 forward, calls = LiteVLPForConditionalGeneration.forward, []
@@ -131,25 +133,10 @@ def test_lora_trains_adapters_and_projector_resumes_after_kill_9_and_merges(tiny
     from litevlp_train import moc
     from litevlp_train.cli import app
     from litevlp_train.model import load_model
-    from litevlp_train.trained_on import TrainedOn
     from litevlp_train.train import build
+    from litevlp_train.trained_on import TrainedOn
 
-    # Only the adapters, the projector and MOC's length embedding train.
-    model = build(*parse(lora_argv(tiny, litevlp_m, tmp_path / "probe", hf_cache)))[0]
-    trainable = [n for n, p in model.named_parameters() if p.requires_grad]
-    assert trainable and all(
-        ".lora_A." in n or ".lora_B." in n or "multi_modal_projector.modules_to_save." in n
-        or "moc_length_embedding.modules_to_save." in n for n in trainable), trainable
-    assert any("language_model" in n and ".lora_A." in n for n in trainable)
-    assert not any("vision_tower" in n for n in trainable)
-
-    straight = tmp_path / "straight"
-    train(*parse(lora_argv(tiny, litevlp_m, straight, hf_cache)))
-    adapter = load_file(straight / "adapter_model.safetensors")
-    assert not (straight / "model.safetensors").exists() and not (straight / "config.json").exists()
-    assert any("multi_modal_projector" in k for k in adapter) and any("lora_B" in k for k in adapter)
-    assert any(v.abs().max() > 0 for k, v in adapter.items() if "lora_B" in k)  # B starts at zero: it trained
-
+    # The run to be killed starts first: its start-up (importing torch, transformers, peft) overlaps what follows.
     killed = tmp_path / "killed"
     script = tmp_path / "run.py"
     script.write_text(LORA_RUN)
@@ -157,6 +144,22 @@ def test_lora_trains_adapters_and_projector_resumes_after_kill_9_and_merges(tiny
     proc = subprocess.Popen([sys.executable, str(script), str(killed), *lora_argv(tiny, litevlp_m, killed, hf_cache)],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
+        # Only the adapters, the projector and MOC's length embedding train.
+        model = build(*parse(lora_argv(tiny, litevlp_m, tmp_path / "probe", hf_cache)))[0]
+        trainable = [n for n, p in model.named_parameters() if p.requires_grad]
+        assert trainable and all(
+            ".lora_A." in n or ".lora_B." in n or "multi_modal_projector.modules_to_save." in n
+            or "moc_length_embedding.modules_to_save." in n for n in trainable), trainable
+        assert any("language_model" in n and ".lora_A." in n for n in trainable)
+        assert not any("vision_tower" in n for n in trainable)
+
+        straight = tmp_path / "straight"
+        train(*parse(lora_argv(tiny, litevlp_m, straight, hf_cache)))
+        adapter = load_file(straight / "adapter_model.safetensors")
+        assert not (straight / "model.safetensors").exists() and not (straight / "config.json").exists()
+        assert any("multi_modal_projector" in k for k in adapter) and any("lora_B" in k for k in adapter)
+        assert any(v.abs().max() > 0 for k, v in adapter.items() if "lora_B" in k)  # B starts at zero: it trained
+
         deadline = time.monotonic() + 600
         while not (tmp_path / "at-step-3").exists():
             assert proc.poll() is None, "the run ended before step 3"
@@ -186,15 +189,15 @@ def test_lora_trains_adapters_and_projector_resumes_after_kill_9_and_merges(tiny
     encoder = ChatEncoder.from_pretrained(merged)
     dataset = ConversationDataset(load_sets([litevlp_m], cache_dir=hf_cache), encoder)
     plain = load_model(merged).eval()
-    batch = __import__("litevlp_train.train", fromlist=["make_collator"]).make_collator(
+    batch = __import__("litevlp_train.data", fromlist=["make_collator"]).make_collator(
         plain, encoder, moc.MOCConfig())([dataset[i] for i in range(2)])
     with_adapter = PeftModel.from_pretrained(load_model(tiny), straight).eval()
     with torch.no_grad():
         torch.testing.assert_close(plain(**batch).logits, with_adapter(**batch).logits, atol=1e-4, rtol=1e-4)
     again = CliRunner().invoke(app, ["merge", str(straight), str(merged)])
-    assert again.exit_code == 1 and "exists" in again.output
+    assert again.exit_code == 2 and "exists" in again.output
     unmerged = CliRunner().invoke(app, ["merge", str(tiny), str(tmp_path / "m2")])
-    assert unmerged.exit_code == 1 and "adapter_config.json" in unmerged.output
+    assert unmerged.exit_code == 2 and "adapter_config.json" in unmerged.output
 
     # The merged checkpoint drives vimagen eval end to end (format from its record); the adapter alone is refused.
     from vimagen.cli import app as vimagen_app
@@ -250,9 +253,8 @@ def test_export_serving_loads_in_plain_transformers_with_the_logits_of_moc_off(t
 
     from litevlp_train import moc
     from litevlp_train.cli import app
-    from litevlp_train.data import decode_images, prompt_order, row_turns
+    from litevlp_train.data import decode_images, make_collator, prompt_order, row_turns
     from litevlp_train.model import load_model
-    from litevlp_train.train import make_collator
 
     trained = tmp_path / "trained"  # a checkpoint whose length embedding is not zero, as after MOC training
     model = load_model(tiny)
@@ -296,4 +298,4 @@ def test_export_serving_loads_in_plain_transformers_with_the_logits_of_moc_off(t
         logits = load_model(trained).eval()(**{k: v for k, v in batch.items() if k != "labels"}).logits
     torch.testing.assert_close(logits, plain["logits"])
     again = CliRunner().invoke(app, ["export-serving", str(trained), str(served)])
-    assert again.exit_code == 1 and "exists" in again.output
+    assert again.exit_code == 2 and "exists" in again.output
