@@ -216,8 +216,9 @@ class EvalDuringTraining(TrainerCallback):
         finally:
             model.train(was_training)
         logs["eval_seconds"] = time.perf_counter() - t0
-        if state.is_world_process_zero:
-            self.trainer.log(logs)
+        # Every process measures and logs (only the main one writes): `LiteVLPTrainer.log` reduces its figures
+        # across processes, a collective that every rank must join, or the others wait for it forever.
+        self.trainer.log(logs)
         return logs
 
 

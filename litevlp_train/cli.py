@@ -228,15 +228,25 @@ def merge(
 def export_serving(
     checkpoint: Path = typer.Argument(..., help="A trained checkpoint (`litevlp-train train` OUT, or merged LoRA)."),
     out: Path = typer.Argument(..., help="New directory for the plain InternVL checkpoint."),
+    drop_moc: bool = typer.Option(False, "--drop-moc", help="Export a MOC-trained checkpoint anyway, MOC dropped "
+                                  "(served, it sees every image token and no run lengths; refused without this)."),
 ):
-    """Write a plain InternVLForConditionalGeneration checkpoint (MOC off) for vLLM / SGLang / LMDeploy and
-    `vimagen eval --policy openai:URL`."""
+    """Write a plain InternVLForConditionalGeneration checkpoint (MOC off, tiling as trained) for vLLM and
+    `vimagen eval --policy openai:URL` or `transformers:OUT`."""
     from .export import export_serving as run
 
     try:
-        console.print(f"serving checkpoint in {run(checkpoint, out)} (MOC off: every image token kept)")
+        path = run(checkpoint, out, drop_moc)
     except _errors() as err:
         _fail(str(err))
+    import json
+
+    from .export import Serving
+
+    serving = Serving.read(path)
+    console.print(f"serving checkpoint in {path} (MOC off: every image token kept); vLLM: --mm-processor-kwargs "
+                  f"'{json.dumps(serving.mm_processor_kwargs)}' ({serving.tokens_per_image} tokens "
+                  "per image at most)")
 
 
 def main():

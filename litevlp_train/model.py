@@ -177,6 +177,39 @@ def check_native(path: str | Path) -> None:
                if (Path(path) / p).is_file()]
     if not weights:
         raise ModelError(f"{path} holds config.json but no weights (model.safetensors); give a whole checkpoint")
+    check_weights(path)
+
+
+def check_weights(path: str | Path) -> None:
+    """Raise ModelError when a checkpoint's safetensors files are cut short or not safetensors at all (a copy that
+    stopped, a full disk): read from each file's header, without loading a tensor. Any HF checkpoint directory."""
+    import struct
+
+    path = Path(path)
+    index = path / "model.safetensors.index.json"
+    if index.is_file():
+        try:
+            names = sorted(set(json.loads(index.read_text())["weight_map"].values()))
+        except (ValueError, KeyError, TypeError, AttributeError) as err:
+            raise ModelError(f"{index} is not a safetensors index ({err}); restore the checkpoint") from None
+    else:
+        names = ["model.safetensors"] if (path / "model.safetensors").is_file() else []
+    for name in names:
+        shard = path / name
+        try:
+            size = shard.stat().st_size
+            with shard.open("rb") as f:
+                head = f.read(8)
+                length = struct.unpack("<Q", head)[0] if len(head) == 8 else -1
+                header = json.loads(f.read(length)) if 0 < length <= size - 8 else None
+            end = max((int(t["data_offsets"][1]) for k, t in header.items() if k != "__metadata__"), default=0)
+        except FileNotFoundError:
+            raise ModelError(f"{shard} is missing (named by {index.name}); give a whole checkpoint") from None
+        except (ValueError, KeyError, TypeError, AttributeError, IndexError, OSError):
+            end = None
+        if end is None or size < 8 + length + end:
+            have = "not a safetensors file" if end is None else f"{size} bytes of {8 + length + end}"
+            raise ModelError(f"{shard} is truncated or damaged ({have}); copy or save the checkpoint again")
 
 
 def load_model(

@@ -1,5 +1,6 @@
 """`litevlp:CHECKPOINT`, the policy `vimagen eval` and `vimagen sweep` load: one model per worker process, greedy
-decoding with the KV cache, MOC on. The prompt goes through the same `ChatEncoder` and `Collator` as training."""
+decoding with the KV cache, MOC and tiling as the checkpoint was trained (its `trained_on` record; MOC on and one
+tile for a checkpoint without one). The prompt goes through the same `ChatEncoder` and `Collator` as training."""
 
 from __future__ import annotations
 
@@ -20,8 +21,9 @@ class LiteVLPPolicy:
     Args:
         checkpoint: a native checkpoint directory (as `litevlp-train train` writes).
         max_new_tokens: the longest answer generated.
-        moc_config: MOC at inference (on by default, as trained).
+        moc_config: MOC at inference (default: as trained, from the checkpoint's record).
         device: "cpu", "cuda", ... (default: cuda when available).
+        max_tiles: tiles per image (default: as trained, from the checkpoint's record).
     """
 
     def __init__(
@@ -30,31 +32,42 @@ class LiteVLPPolicy:
         max_new_tokens: int = 384,
         moc_config: moc.MOCConfig | None = None,
         device: str | None = None,
-        max_tiles: int = 1,
+        max_tiles: int | None = None,
     ):
+        from .trained_on import TrainedOn
+
+        record = TrainedOn.read(checkpoint)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         dtype = torch.bfloat16 if self.device.type == "cuda" else torch.float32
         self.model = load_model(checkpoint, dtype=dtype).to(self.device).eval()
-        self.encoder = ChatEncoder.from_pretrained(checkpoint, max_tiles)
-        self.collator = make_collator(self.model, self.encoder, moc_config or moc.MOCConfig(), side="left")
+        self.encoder = ChatEncoder.from_pretrained(checkpoint, max_tiles or trained_tiles(record))
+        self.collator = make_collator(self.model, self.encoder, moc_config or trained_moc(record), side="left")
         self.max_new_tokens = max_new_tokens
 
     @classmethod
     def from_model(cls, model, encoder: ChatEncoder, max_new_tokens: int = 384,
                    moc_config: moc.MOCConfig | None = None) -> LiteVLPPolicy:
-        """A policy over a model already in memory (evaluation during training): no copy, same device."""
+        """A policy over a model already in memory (evaluation during training): no copy, same device; MOC as the
+        model's record says (the run's own settings), tiles as `encoder` has them (the run's)."""
+        from .trained_on import CONFIG_KEY, TrainedOn
+
         policy = cls.__new__(cls)
         policy.device = next(model.parameters()).device
         policy.model = model
         policy.encoder = encoder
-        policy.collator = make_collator(model, encoder, moc_config or moc.MOCConfig(), side="left")
+        record = TrainedOn.from_dict(getattr(getattr(model, "config", None), CONFIG_KEY, None))
+        policy.collator = make_collator(model, encoder, moc_config or trained_moc(record), side="left")
         policy.max_new_tokens = max_new_tokens
         return policy
 
-    def answer(self, human: str, images, roles) -> str:
+    def inputs(self, human: str, images, roles) -> dict[str, torch.Tensor]:
+        """The model inputs of one request, as training's collator builds them (MOC's keep and lengths included)."""
         pictures = [image if isinstance(image, Image.Image) else Image.fromarray(image) for image in images]
         batch = self.collator([self.encoder.encode(human, None, pictures, roles)])
-        batch = {k: v.to(self.device) for k, v in batch.items() if k != "labels"}
+        return {k: v.to(self.device) for k, v in batch.items() if k != "labels"}
+
+    def answer(self, human: str, images, roles) -> str:
+        batch = self.inputs(human, images, roles)
         with torch.inference_mode():
             embeds = self.model.embed(
                 batch["input_ids"], batch.get("pixel_values"), batch.get("moc_keep"), batch.get("moc_lengths")
@@ -76,6 +89,15 @@ class LiteVLPPolicy:
         self.model = None
 
 
+def trained_moc(record) -> moc.MOCConfig:
+    """MOC as a checkpoint was trained (its TrainedOn record); MOC's defaults where it records none."""
+    return (record.moc_config() if record is not None else None) or moc.MOCConfig()
+
+
+def trained_tiles(record) -> int:
+    return (record.max_tiles if record is not None else None) or 1
+
+
 def check(arg: str | None, **options) -> None:
     """Fail before `vimagen eval` writes anything when the checkpoint cannot be a LiteVLP one. Raises PolicyError."""
     from vimagen.evaluation.policies.base import PolicyError
@@ -92,6 +114,15 @@ def check(arg: str | None, **options) -> None:
     missing = [name for name in needed if not (Path(arg) / name).exists()]
     if missing:
         raise PolicyError(f"policy 'litevlp': {arg} lacks {', '.join(missing)}; give a checkpoint from `litevlp-train`")
+    from .data import load_image_processor
+    from .trained_on import TrainedOn, tile_size
+
+    record = TrainedOn.read(arg)
+    if record is not None and record.image_size:
+        size = tile_size(load_image_processor(arg))
+        if size != record.image_size:
+            raise PolicyError(f"policy 'litevlp': {arg} was trained on {record.image_size}-pixel tiles but its "
+                              f"preprocessor_config.json resizes to {size}; restore the checkpoint's image processor")
 
 
 def request_defaults(arg: str | None) -> tuple[dict, str] | None:

@@ -284,11 +284,14 @@ def build(model_args: ModelArguments, data_args: DataArguments, training_args: T
     rows = load_sets(data_args.data, cache_dir=data_args.cache_dir)  # bad data fails before the model loads
     # float32 master weights; --bf16 trains under autocast
     model = load_model(model_args.model, attn_implementation=model_args.attn_implementation)
-    # Every checkpoint's config.json says what the model learned (the litevlp: policy's request defaults).
-    setattr(model.config, CONFIG_KEY, TrainedOn.from_sets(data_args.data).to_dict())
     if model_args.freeze_vision:
         freeze_vision(model)
     encoder = ChatEncoder.from_pretrained(model_args.model, data_args.max_tiles)
+    # Every checkpoint's config.json says what the model learned and how it saw images (the litevlp: policy's
+    # request defaults, MOC and tiles; export-serving's processor config).
+    record = TrainedOn.from_sets(data_args.data).with_images(model_args.moc_config, data_args.max_tiles,
+                                                             encoder.image_processor)
+    setattr(model.config, CONFIG_KEY, record.to_dict())
     index = None
     if model_args.grounding_weight < 0:
         raise DataError(f"--grounding_weight must be >= 0 (got {model_args.grounding_weight})")

@@ -1,9 +1,11 @@
-"""What a checkpoint was trained on: the request format, litevlp-m's image order and history length, the sets.
+"""What a checkpoint was trained on: the request format, litevlp-m's image order and history length, the sets, and
+how its images were seen (MOC's settings, tiles per image, the tile size).
 
 Recorded in the checkpoint's config.json (key `vimagen_trained_on`, so every checkpoint-N, the final model and an
 export carry it) from the sets' meta.json; a LoRA run's directories have it as trained_on.json. The `litevlp:`
 policy hands it to `vimagen eval` as the request defaults, and `vimagen eval` refuses a `--format` that differs
-unless `--force-format`.
+unless `--force-format`. The `litevlp:` policy and the closed loop during training run MOC and tiling as recorded;
+`export-serving` refuses a MOC-trained checkpoint and writes the recorded tiling into the processor config.
 """
 
 from __future__ import annotations
@@ -27,12 +29,21 @@ class TrainedOn:
         image_order: litevlp-m's "collection" or "interleaved" (None for other formats).
         max_history: litevlp-m's earlier observations as images (None for other formats).
         sets: the converted sets' own formats, in the order given (aux sets named as such).
+        moc: trained with MOC (None: not recorded, a checkpoint from before the record).
+        moc_eps, moc_scope: MOC's static-block threshold and scope (as `--moc_eps`, `--moc_scope`).
+        max_tiles: tiles per image (1: one tile; >1: InternVL's dynamic tiling up to that many).
+        image_size: the tile size in pixels the image processor resized to.
     """
 
     format: str | None
     image_order: str | None = None
     max_history: int | None = None
     sets: tuple[str, ...] = ()
+    moc: bool | None = None
+    moc_eps: float | None = None
+    moc_scope: str | None = None
+    max_tiles: int | None = None
+    image_size: int | None = None
 
     @classmethod
     def from_sets(cls, directories: Sequence[str | Path]) -> TrainedOn:
@@ -58,7 +69,24 @@ class TrainedOn:
     def from_dict(cls, d: dict | None) -> TrainedOn | None:
         if not d:
             return None
-        return cls(d.get("format"), d.get("image_order"), d.get("max_history"), tuple(d.get("sets") or ()))
+        return cls(d.get("format"), d.get("image_order"), d.get("max_history"), tuple(d.get("sets") or ()),
+                   d.get("moc"), d.get("moc_eps"), d.get("moc_scope"), d.get("max_tiles"), d.get("image_size"))
+
+    def with_images(self, moc_config, max_tiles: int, image_processor) -> TrainedOn:
+        """This record with how the images were seen: MOC's settings (moc.MOCConfig), tiles, the processor's size."""
+        from dataclasses import replace
+
+        return replace(self, moc=moc_config.enabled, moc_eps=moc_config.eps, moc_scope=moc_config.scope,
+                       max_tiles=max_tiles, image_size=tile_size(image_processor))
+
+    def moc_config(self):
+        """The MOC settings trained with (moc.MOCConfig), or None where the record predates them."""
+        from .moc import DEFAULT_EPS, MOCConfig
+
+        if self.moc is None:
+            return None
+        return MOCConfig(bool(self.moc), DEFAULT_EPS if self.moc_eps is None else self.moc_eps,
+                         self.moc_scope or "all")
 
     @classmethod
     def read(cls, checkpoint: str | Path) -> TrainedOn | None:
@@ -95,3 +123,10 @@ class TrainedOn:
         if self.format == "litevlp-m":
             return f"{self.format} (image order {self.image_order}, history {self.max_history})"
         return self.format
+
+
+def tile_size(image_processor) -> int | None:
+    """The tile size (pixels) of an image processor that resizes to a square (InternVL's GotOcr2 processors)."""
+    size = getattr(image_processor, "size", None)
+    height = size.get("height") if isinstance(size, dict) else getattr(size, "height", None)
+    return int(height) if height else None

@@ -18,9 +18,11 @@ POLICIES: dict[str, str] = {
     "detector-oracle": "vimagen.evaluation.policies.detector_oracle:make_policy",
     "openai": "vimagen.evaluation.policies.openai_chat:make_policy",
     "litevlp": "litevlp_train.policy:make_policy",
+    "transformers": "litevlp_train.served:make_policy",
 }
 TAKES_NO_ARG = ("oracle", "detector-oracle")
 EXTRA_HINT = {"litevlp": "install the train extra: pip install -e '.[train]'",
+              "transformers": "install the train extra: pip install -e '.[train]'",
               "openai": "install the openai client: pip install openai"}
 
 __all__ = ["POLICIES", "OracleHint", "Policy", "PolicyError", "Request", "check_policy", "load_policy",

@@ -1,0 +1,158 @@
+"""The served model is the trained model: export-serving's processor tiles as training did, its logits equal the
+litevlp: policy's, a MOC-trained checkpoint is refused, truncated weights are one line, `--eval_every` under torchrun."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("transformers")
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+from typer.testing import CliRunner
+
+from litevlp_train.cli import app
+
+# What docs/training.md tells vLLM for a model trained with one tile per image (--max_tiles 1).
+VLLM_MM_PROCESSOR_KWARGS = {"crop_to_patches": False, "min_patches": 1, "max_patches": 1}
+
+
+@pytest.fixture(scope="module")
+def no_moc_run(tiny, litevlp_m, hf_cache, tmp_path_factory):
+    """A --no-moc run of two steps on the tiny model (its record says MOC off, one tile, 112-pixel tiles)."""
+    from litevlp_train.train import parse, train
+
+    out = tmp_path_factory.mktemp("runs") / "no-moc"
+    train(*parse(["--model", str(tiny), "--data", str(litevlp_m), "--output_dir", str(out), "--moc", "False",
+                  "--max_samples", "4", "--per_device_train_batch_size", "2", "--max_steps", "2",
+                  "--cache_dir", hf_cache, "--use_cpu", "True", "--save_steps", "1000", "--report_to", "none"]))
+    return out
+
+
+@pytest.fixture(scope="module")
+def export(no_moc_run, tmp_path_factory):
+    out = tmp_path_factory.mktemp("served") / "export"
+    result = CliRunner().invoke(app, ["export-serving", str(no_moc_run), str(out)])
+    assert result.exit_code == 0, result.output
+    assert "crop_to_patches" in result.output  # the vLLM flag is printed
+    return out
+
+
+def request(litevlp_m, hf_cache):
+    """The multi-image sample with the most images: (human, images as arrays, roles)."""
+    from litevlp_train.data import decode_images, load_sets, row_turns
+
+    rows = load_sets([litevlp_m], cache_dir=hf_cache)
+    i = max(range(len(rows)), key=lambda k: len(rows[k]["images"]))
+    human, _ = row_turns(rows[i])
+    return human, [np.asarray(im) for im in decode_images(rows[i]["images"])], rows[i]["image_roles"]
+
+
+def test_record_holds_moc_tiles_and_image_size(no_moc_run):
+    from litevlp_train.trained_on import TrainedOn
+
+    record = TrainedOn.read(no_moc_run)
+    assert (record.moc, record.max_tiles, record.image_size, record.moc_scope) == (False, 1, 112, "all")
+    assert record.moc_config().enabled is False
+
+
+def test_processor_of_the_export_tiles_as_trained(export, no_moc_run):
+    from PIL import Image
+
+    from litevlp_train.served import load_processor, user_message
+
+    processor = load_processor(export)
+    assert type(processor).__name__ == "InternVLProcessor"
+    seq = processor.image_seq_length
+    frame = Image.fromarray(np.random.default_rng(0).integers(0, 255, (128, 256, 3), dtype=np.uint8))
+    messages, images = user_message("look: <image0> now", [frame])
+    text = processor.apply_chat_template(messages, tokenize=False, add_generation_prompt=True)
+    for kwargs in ({}, VLLM_MM_PROCESSOR_KWARGS):  # the export alone, and with the documented vLLM kwargs
+        batch = processor(text=text, images=images, return_tensors="pt", **kwargs)
+        assert batch["pixel_values"].shape[0] == 1, kwargs  # one tile, as trained (--max_tiles 1)
+        assert int((batch["input_ids"] == processor.image_token_id).sum()) == seq == 16
+    assert json.loads((export / "serving.json").read_text())["mm_processor_kwargs"] == VLLM_MM_PROCESSOR_KWARGS
+    # The checkpoint as training wrote it: the processor's own default (crop_to_patches) cuts the frame up.
+    plain = load_processor(no_moc_run)(text=text, images=images, return_tensors="pt")
+    assert plain["pixel_values"].shape[0] > 1
+
+
+def test_transformers_policy_on_the_export_has_the_logits_of_the_litevlp_policy(export, no_moc_run, litevlp_m,
+                                                                                hf_cache):
+    from litevlp_train.policy import LiteVLPPolicy
+    from litevlp_train.served import TransformersPolicy
+
+    human, images, roles = request(litevlp_m, hf_cache)
+    assert len(images) > 2
+    ours = LiteVLPPolicy(no_moc_run, max_new_tokens=24, device="cpu")
+    assert ours.collator.moc.enabled is False  # from the record: a --no-moc model is evaluated without MOC
+    served = TransformersPolicy(export, max_new_tokens=24, device="cpu")
+    assert type(served.model).__name__ == "InternVLForConditionalGeneration"
+    mine, theirs = ours.inputs(human, images, roles), served.inputs(human, images)
+    assert torch.equal(mine["input_ids"], theirs["input_ids"])  # the served prompt is the trained one
+    with torch.no_grad():
+        a = ours.model(**mine).logits
+        b = served.model(**theirs).logits
+    torch.testing.assert_close(a, b)
+    assert ours.answer(human, images, roles) == served.answer(human, images)
+
+
+def test_export_refuses_a_moc_trained_checkpoint_unless_told_to_drop_moc(no_moc_run, tmp_path):
+    moc_run = tmp_path / "moc-run"
+    shutil.copytree(no_moc_run, moc_run, ignore=shutil.ignore_patterns("checkpoint-*", "runs"))
+    config = json.loads((moc_run / "config.json").read_text())
+    config["vimagen_trained_on"]["moc"] = True
+    (moc_run / "config.json").write_text(json.dumps(config))
+    refused = CliRunner().invoke(app, ["export-serving", str(moc_run), str(tmp_path / "out")])
+    assert refused.exit_code == 1 and "MOC" in refused.output and "--drop-moc" in refused.output
+    assert len(refused.output.strip().splitlines()) == 1 and not (tmp_path / "out").exists()
+    dropped = CliRunner().invoke(app, ["export-serving", str(moc_run), str(tmp_path / "out"), "--drop-moc"])
+    assert dropped.exit_code == 0, dropped.output
+    assert json.loads((tmp_path / "out" / "serving.json").read_text())["moc_dropped"] is True
+
+
+def env():
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p), "OMP_NUM_THREADS": "1"}
+
+
+@pytest.mark.parametrize("name", ["litevlp", "transformers"])
+def test_truncated_weights_are_one_line_in_vimagen_eval(export, name, tmp_path):
+    broken = tmp_path / "broken"
+    shutil.copytree(export, broken)
+    weights = broken / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[: weights.stat().st_size // 2])
+    run = subprocess.run([sys.executable, "-m", "vimagen", "eval", "--policy", f"{name}:{broken}", "--tasks",
+                          "rotate", "--partitions", "L1", "--episodes", "1", "--out", str(tmp_path / "eval")],
+                         env=env(), capture_output=True, text=True, timeout=300)
+    said = run.stderr.strip().splitlines()
+    assert run.returncode != 0 and len(said) == 1, run.stderr
+    assert "truncated" in said[0] and "Traceback" not in run.stderr + run.stdout
+    assert not (tmp_path / "eval").exists()
+
+
+def test_transformers_policy_drives_vimagen_eval(export, tmp_path):
+    from vimagen.cli import app as vimagen_app
+
+    args = ["eval", "--policy", f"transformers:{export}", "--tasks", "rotate", "--partitions", "L1", "--episodes",
+            "1", "--max-steps", "1", "--max-tokens", "16", "--workers", "1", "--out", str(tmp_path / "eval")]
+    run = CliRunner().invoke(vimagen_app, args)
+    assert run.exit_code == 0, run.output
+    assert "litevlp-m" in run.output  # the format the export's record names
+
+
+def test_eval_every_under_torchrun_with_two_processes(tiny, litevlp_m, tmp_path):
+    out = tmp_path / "ddp"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "litevlp_train.cli", "train", "--data", str(litevlp_m), "--model", str(tiny), "--out", str(out),
+           "--use_cpu", "True", "--max_steps", "2", "--eval_every", "1", "--held_out", str(litevlp_m),
+           "--held_out_samples", "2", "--max_samples", "4", "--per_device_train_batch_size", "1",
+           "--save_steps", "1000", "--report_to", "none", "--logging_steps", "1", "--cache_dir", str(tmp_path / "c")]
+    run = subprocess.run(cmd, env=env(), capture_output=True, text=True, timeout=400)
+    assert run.returncode == 0, (run.stdout + run.stderr)[-3000:]
+    history = json.loads((out / "trainer_state.json").read_text())["log_history"]
+    assert [h["step"] for h in history if "eval_loss" in h] == [1, 2]
