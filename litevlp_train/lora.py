@@ -1,10 +1,11 @@
-"""LoRA fine-tuning through `peft` (the `lora` extra): adapters on the LLM's linear layers; the projector and MOC's
-length embedding train in full (peft's `modules_to_save`), the ViT and the rest of the LLM stay frozen.
+"""LoRA fine-tuning through `peft` (the `lora` extra): adapters on the LLM's linear layers; the projector, MOC's
+length embedding and (with `--grounding_weight`) the grounding head train in full (peft's `modules_to_save`), the
+ViT and the rest of the LLM stay frozen (`--freeze_vision False` is refused with LoRA).
 
 A LoRA run's checkpoints and final directory hold the adapter (adapter_config.json, adapter_model.safetensors),
 the tokenizer, the image processor and `trained_on.json`; the base model is the one `adapter_config.json` names.
 `litevlp-train merge LORA OUT` folds the adapter into the base weights: a plain native checkpoint that the
-`litevlp:` policy, `export-serving` and transformers load.
+`litevlp:` policy, `export-serving` and transformers load; the grounding head, a training-only loss, is left out.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from .model import ModelError
 
 DEFAULT_TARGETS = "q_proj,k_proj,v_proj,o_proj,gate_proj,up_proj,down_proj"  # Qwen2's attention and MLP
 TRAINED_IN_FULL = ["multi_modal_projector", "moc_length_embedding"]
+GROUNDING_HEAD = "grounding_head"  # trained in full too when the model has one (--grounding_weight)
 ADAPTER_CONFIG = "adapter_config.json"
 
 
@@ -49,9 +51,21 @@ def apply_lora(model, r: int, alpha: float, targets: str = DEFAULT_TARGETS, drop
         lora_dropout=dropout,
         # Only the LLM's layers: the ViT's attention has the same layer names.
         target_modules=rf"model\.language_model\..*\.({'|'.join(names)})",
-        modules_to_save=list(TRAINED_IN_FULL),
+        modules_to_save=TRAINED_IN_FULL + ([GROUNDING_HEAD] if getattr(model, GROUNDING_HEAD, None) is not None
+                                           else []),
     )
     return peft.get_peft_model(model, config)
+
+
+def peft_config(adapter: str | Path):
+    """The adapter's config without the grounding head: the base model has none (it is added for training only),
+    and a merged checkpoint is for evaluation and serving, where the head is never used."""
+    from peft import PeftConfig
+
+    config = PeftConfig.from_pretrained(str(adapter))
+    if config.modules_to_save and GROUNDING_HEAD in config.modules_to_save:
+        config.modules_to_save = [m for m in config.modules_to_save if m != GROUNDING_HEAD]
+    return config
 
 
 def base_model_path(adapter: str | Path) -> str:
@@ -78,7 +92,11 @@ def merge(adapter: str | Path, out: str | Path, base: str | Path | None = None) 
     base = Path(base) if base is not None else Path(base_model_path(adapter))
     if not (base / "config.json").exists():
         raise ModelError(f"the adapter's base model {base} is not there; give it with --base")
-    model = PeftModel.from_pretrained(load_model(base), adapter).merge_and_unload()
+    import warnings
+
+    with warnings.catch_warnings():  # peft names the grounding head's weights, left out on purpose, as unexpected
+        warnings.filterwarnings("ignore", message=r".*unexpected adapter keys.*grounding_head")
+        model = PeftModel.from_pretrained(load_model(base), adapter, config=peft_config(adapter)).merge_and_unload()
     record = TrainedOn.read(adapter)
     if record is not None:
         setattr(model.config, CONFIG_KEY, record.to_dict())

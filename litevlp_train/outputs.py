@@ -81,6 +81,9 @@ def check_values(model_args, data_args, training_args) -> None:
         raise UsageError(f"--moc-eps must be >= 0 (got {model_args.moc_eps})")
     if model_args.moc_scope not in ("all", "observations"):
         raise UsageError(f"--moc-scope must be all or observations (got {model_args.moc_scope!r})")
+    if model_args.lora_r and not model_args.freeze_vision:
+        raise UsageError("--freeze_vision False with --lora-r: LoRA adapts the LLM and keeps the ViT frozen; "
+                         "train the ViT with full fine-tuning (--lora-r 0), or drop --freeze_vision False")
     if data_args.max_tiles < 1:
         raise UsageError(f"--max-tiles must be at least 1 (got {data_args.max_tiles})")
     if data_args.max_samples is not None and data_args.max_samples < 1:

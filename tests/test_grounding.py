@@ -122,3 +122,33 @@ def test_a_token_per_patch_model_trains_with_grounding(aux, tmp_path):
     assert any(h.get("grounding_loss", 0) > 0 for h in history)
     bad = CliRunner().invoke(app, ["make-model", str(tmp_path / "x"), "--downsample-ratio", "0.25"])
     assert bad.exit_code != 0 and "--downsample-ratio must be 0.5" in bad.output
+
+
+def test_lora_trains_the_grounding_head_merges_without_it_and_refuses_an_unfrozen_vit(aux, tmp_path):
+    pytest.importorskip("peft")
+    from safetensors.torch import load_file
+
+    from litevlp_train.train import build
+
+    out = tmp_path / "lora"
+    argv = ["--model", str(aux / "model"), "--data", str(aux / "d-inbc"), str(aux / "aux-b"), "--output_dir",
+            str(out), "--moc", "False", "--max_steps", "2", "--per_device_train_batch_size", "4", "--save_steps",
+            "100", "--use_cpu", "True", "--sets", "d-inbc", "obj_loc", "--grounding_weight", "1", "--lora_r", "4",
+            "--learning_rate", "1e-2", "--report_to", "none"]
+    model = build(*parse(argv))[0]
+    trainable = [n for n, p in model.named_parameters() if p.requires_grad]
+    assert any("grounding_head.modules_to_save" in n for n in trainable), trainable
+    init = {n.rsplit(".", 1)[-1]: p.detach().clone() for n, p in model.named_parameters()
+            if "grounding_head.modules_to_save" in n}  # weight, bias
+    train(*parse(argv))
+    adapter = load_file(out / "adapter_model.safetensors")
+    heads = {k: v for k, v in adapter.items() if "grounding_head" in k}
+    assert heads and any(not torch.equal(v, init[k.rsplit(".", 1)[-1]]) for k, v in heads.items())  # it trained
+    merged = CliRunner().invoke(app, ["merge", str(out), str(tmp_path / "merged")])
+    assert merged.exit_code == 0, merged.output
+    assert load_model(tmp_path / "merged").grounding_head is None  # training-only: left out of the merged model
+
+    refused = CliRunner().invoke(app, ["train", "--data", str(aux / "d-inbc"), "--model", str(aux / "model"),
+                                       "--out", str(tmp_path / "r"), "--lora-r", "4", "--freeze_vision", "False"])
+    assert refused.exit_code == 1 and "--freeze_vision False" in refused.output
+    assert len(refused.output.strip().splitlines()) == 1 and not (tmp_path / "r").exists()

@@ -4,6 +4,7 @@ litevlp: policy's, a MOC-trained checkpoint is refused, truncated weights are on
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 
@@ -152,7 +153,15 @@ def test_eval_every_under_torchrun_with_two_processes(tiny, litevlp_m, tmp_path)
            "--use_cpu", "True", "--max_steps", "2", "--eval_every", "1", "--held_out", str(litevlp_m),
            "--held_out_samples", "2", "--max_samples", "4", "--per_device_train_batch_size", "1",
            "--save_steps", "1000", "--report_to", "none", "--logging_steps", "1", "--cache_dir", str(tmp_path / "c")]
-    run = subprocess.run(cmd, env=env(), capture_output=True, text=True, timeout=400)
-    assert run.returncode == 0, (run.stdout + run.stderr)[-3000:]
+    # Its own process group: a run that deadlocks (ranks waiting on a collective) is killed whole at the timeout.
+    proc = subprocess.Popen(cmd, env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        said, _ = proc.communicate(timeout=300)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        said, _ = proc.communicate()
+        pytest.fail("torchrun with --eval_every did not finish in 300 s (ranks waiting on a collective)")
+    assert proc.returncode == 0, said[-3000:]
     history = json.loads((out / "trainer_state.json").read_text())["log_history"]
     assert [h["step"] for h in history if "eval_loss" in h] == [1, 2]
