@@ -49,9 +49,13 @@ class Encoded:
 class ChatEncoder:
     """The chat text and image expansion of one checkpoint (its tokenizer, chat template and image processor)."""
 
-    def __init__(self, tokenizer, image_processor, image_seq_length: int, max_tiles: int = 1):
+    def __init__(self, tokenizer, image_processor, image_seq_length: int, max_tiles: int = 1,
+                 max_length: int | None = None):
         if max_tiles < 1:
             raise DataError(f"--max-tiles must be >= 1 (got {max_tiles})")
+        if max_length is not None and max_length < 1:
+            raise DataError(f"--max_seq_length must be >= 1 (got {max_length})")
+        self.max_length = max_length  # tokens of a sample before MOC; longer ones are refused (`encode`)
         self.tokenizer = tokenizer
         self.image_processor = image_processor
         self.image_seq_length = image_seq_length
@@ -62,11 +66,13 @@ class ChatEncoder:
         self.end_id = tokenizer.end_image_token_id
 
     @classmethod
-    def from_pretrained(cls, path: str | Path, max_tiles: int = 1) -> ChatEncoder:
+    def from_pretrained(cls, path: str | Path, max_tiles: int = 1, max_length: int | None = None) -> ChatEncoder:
+        """The encoder of a checkpoint; `max_length` defaults to its LLM's max_position_embeddings."""
         from transformers import AutoTokenizer
 
         tokenizer = AutoTokenizer.from_pretrained(path)
-        return cls(tokenizer, load_image_processor(path), read_image_seq_length(path), max_tiles)
+        return cls(tokenizer, load_image_processor(path), read_image_seq_length(path), max_tiles,
+                   max_length or read_max_positions(path))
 
     def tiles(self, images: Sequence[Image.Image]) -> list[torch.Tensor]:
         """Each image as its tiles (tiles, 3, S, S)."""
@@ -121,6 +127,13 @@ class ChatEncoder:
             reply_ids = self.tokenizer(self._reply(messages, prompt, answer), add_special_tokens=False)["input_ids"]
             ids += reply_ids
             mask += [True] * len(reply_ids)
+        if self.max_length is not None and len(ids) > self.max_length:
+            # Refused, never truncated: a cut sample would lose its answer or split an image's tokens.
+            images = sum(t.shape[0] for t in tiles) * self.image_seq_length
+            raise DataError(f"a sample of {len(ids)} tokens ({images} of them image tokens, counted before MOC) is "
+                            f"over the limit of {self.max_length} (--max_seq_length; default the model's "
+                            "max_position_embeddings); raise it, or convert with fewer images (--max-history) or "
+                            "train with fewer --max_tiles")
         return Encoded(ids, mask, tiles, list(roles))
 
     def length(self, human: str, answer: str, n_images: int) -> int:
@@ -173,6 +186,16 @@ def read_image_seq_length(path: str | Path) -> int:
         return int(json.loads(config.read_text())["image_seq_length"])
     except FileNotFoundError:
         raise DataError(f"{config} not found; give a native InternVL checkpoint directory") from None
+
+
+def read_max_positions(path: str | Path) -> int | None:
+    """The LLM's max_position_embeddings from a checkpoint's config (None where it has none)."""
+    try:
+        text = json.loads((Path(path) / "config.json").read_text()).get("text_config") or {}
+    except (FileNotFoundError, ValueError, AttributeError):
+        return None
+    value = text.get("max_position_embeddings") if isinstance(text, dict) else None
+    return int(value) if value else None
 
 
 def decode_images(cells: Sequence) -> list[Image.Image]:
@@ -256,7 +279,10 @@ class ConversationDataset(torch.utils.data.Dataset):
     def __getitem__(self, index: int) -> Encoded:
         row = self.rows[int(index)]
         human, answer = row_turns(row)
-        encoded = self.encoder.encode(human, answer, decode_images(row["images"]), row["image_roles"])
+        try:
+            encoded = self.encoder.encode(human, answer, decode_images(row["images"]), row["image_roles"])
+        except DataError as err:
+            raise DataError(f"sample {row.get('id')}: {err}") from None
         if self.grounding is not None:
             from .grounding import sample_targets
 

@@ -49,6 +49,9 @@ class ModelArguments:
 class DataArguments:
     data: list[str] = field(metadata={"help": "Converted sets (`vimagen convert` outputs) to mix; several allowed."})
     max_tiles: int = field(default=1, metadata={"help": "1: each image is one 448 tile; >1: dynamic tiling."})
+    max_seq_length: int | None = field(default=None, metadata={
+        "help": "Longest sample in tokens, counted before MOC (default: the model's max_position_embeddings); a "
+                "longer sample stops the run with its id (refused, never truncated)."})
     max_samples: int | None = field(default=None, metadata={"help": "Train on the first N samples only."})
     sets: list[str] | None = field(
         default=None, metadata={"help": "Keep only these sets of the data (e.g. d-inbc obj_loc obj_det); default all."}
@@ -286,7 +289,7 @@ def build(model_args: ModelArguments, data_args: DataArguments, training_args: T
     model = load_model(model_args.model, attn_implementation=model_args.attn_implementation)
     if model_args.freeze_vision:
         freeze_vision(model)
-    encoder = ChatEncoder.from_pretrained(model_args.model, data_args.max_tiles)
+    encoder = ChatEncoder.from_pretrained(model_args.model, data_args.max_tiles, data_args.max_seq_length)
     # Every checkpoint's config.json says what the model learned and how it saw images (the litevlp: policy's
     # request defaults, MOC and tiles; export-serving's processor config).
     record = TrainedOn.from_sets(data_args.data).with_images(model_args.moc_config, data_args.max_tiles,
@@ -375,8 +378,11 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
             f"torchrun --nproc_per_node {training_args.n_gpu} -m litevlp_train.cli train ... (or accelerate launch)"
         )
     model, encoder, dataset, collator = build(model_args, data_args, training_args)
-    if training_args.gradient_checkpointing:
-        training_args.gradient_checkpointing_kwargs = {"use_reentrant": False}
+    # transformers 5.27 reads activation_checkpointing(_kwargs); gradient_checkpointing(_kwargs) are its deprecated
+    # aliases, copied only in TrainingArguments.__post_init__, so setting the old name here would be ignored.
+    name = "activation_checkpointing" if hasattr(training_args, "activation_checkpointing") else "gradient_checkpointing"
+    if getattr(training_args, name) and not getattr(training_args, f"{name}_kwargs"):
+        setattr(training_args, f"{name}_kwargs", {"use_reentrant": False})  # non-reentrant: frozen ViT, autocast
     trainer = LiteVLPTrainer(
         model=model,
         args=training_args,

@@ -165,3 +165,45 @@ def test_eval_every_under_torchrun_with_two_processes(tiny, litevlp_m, tmp_path)
     assert proc.returncode == 0, said[-3000:]
     history = json.loads((out / "trainer_state.json").read_text())["log_history"]
     assert [h["step"] for h in history if "eval_loss" in h] == [1, 2]
+
+
+def test_a_sample_over_the_sequence_limit_is_refused_naming_it(tiny, litevlp_m, hf_cache, tmp_path):
+    from litevlp_train.data import ChatEncoder, DataError
+    from litevlp_train.train import parse, train
+
+    assert ChatEncoder.from_pretrained(tiny).max_length == 8192  # the LLM's max_position_embeddings
+    human, images, roles = request(litevlp_m, hf_cache)
+    from PIL import Image
+
+    pictures = [Image.fromarray(im) for im in images]
+    with pytest.raises(DataError, match="over the limit of 40"):
+        ChatEncoder.from_pretrained(tiny, max_length=40).encode(human, "answer", pictures, roles)
+    args = parse(["--model", str(tiny), "--data", str(litevlp_m), "--output_dir", str(tmp_path / "r"),
+                  "--max_seq_length", "40", "--max_steps", "1", "--use_cpu", "True", "--cache_dir", hf_cache,
+                  "--report_to", "none"])
+    with pytest.raises(DataError, match=r"^sample \S+: a sample of \d+ tokens") as err:
+        train(*args)
+    assert "\n" not in str(err.value)
+
+
+def test_activation_checkpointing_reaches_the_model_non_reentrant(tiny, litevlp_m, hf_cache, tmp_path):
+    from litevlp_train.train import parse, train
+
+    seen = []
+    from litevlp_train.model import LiteVLPForConditionalGeneration
+
+    original = LiteVLPForConditionalGeneration.activation_checkpointing_enable
+
+    def spy(self, *args, **kwargs):
+        seen.append(kwargs.get("activation_checkpointing_kwargs"))
+        return original(self, *args, **kwargs)
+
+    LiteVLPForConditionalGeneration.activation_checkpointing_enable = spy
+    try:
+        train(*parse(["--model", str(tiny), "--data", str(litevlp_m), "--output_dir", str(tmp_path / "r"),
+                      "--gradient_checkpointing", "True", "--max_steps", "1", "--max_samples", "2",
+                      "--per_device_train_batch_size", "2", "--use_cpu", "True", "--cache_dir", hf_cache,
+                      "--report_to", "none", "--save_steps", "100"]))
+    finally:
+        LiteVLPForConditionalGeneration.activation_checkpointing_enable = original
+    assert seen == [{"use_reentrant": False}]
