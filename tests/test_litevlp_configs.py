@@ -1,4 +1,4 @@
-"""The shipped DeepSpeed ZeRO-2 and FSDP configs: they parse, the Trainer's arguments take them, and every value
+"""The shipped DeepSpeed ZeRO-2 / ZeRO-3 and FSDP configs: they parse, the Trainer's arguments take them, and every value
 they leave to the Trainer ("auto") is filled. Sharding itself needs GPUs (and deepspeed); not run here."""
 
 import json
@@ -54,6 +54,28 @@ def test_zero2_config_is_complete_once_the_trainer_fills_its_auto_values(tiny_mo
     hidden = tiny_model.config.text_config.hidden_size
     assert filled["zero_optimization"]["reduce_bucket_size"] == hidden * hidden
     assert config.is_zero2() and not config.is_offload()
+
+
+def test_zero3_config_is_complete_and_saves_whole_weights(tiny_model, tmp_path):
+    from accelerate.utils.deepspeed import HfDeepSpeedConfig as Parsed
+    from transformers.integrations.deepspeed import HfTrainerDeepSpeedConfig
+
+    class Filled(HfTrainerDeepSpeedConfig, Parsed):
+        """As in the ZeRO-2 test: transformers' filling over accelerate's parsing, no deepspeed package needed."""
+
+    path = CONFIGS / "zero3.json"
+    config = Filled.__new__(Filled)
+    Parsed.__init__(config, str(path))
+    config._dtype, config.mismatches = None, []
+    args = training_args(tmp_path)
+    config.trainer_config_process(args)
+    config.trainer_config_finalize(args, tiny_model, num_training_steps=100)
+    filled = config.config
+    assert "auto" not in json.dumps(filled), filled
+    assert config.is_zero3() and filled["zero_optimization"]["stage3_gather_16bit_weights_on_model_save"] is True
+    hidden = tiny_model.config.text_config.hidden_size
+    assert filled["zero_optimization"]["stage3_param_persistence_threshold"] == 10 * hidden
+    assert filled["train_micro_batch_size_per_gpu"] == 2 and filled["optimizer"]["params"]["lr"] == 3e-5
 
 
 def test_zero2_config_through_the_trainer_arguments_where_deepspeed_is_installed(tmp_path):
