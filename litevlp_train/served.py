@@ -7,13 +7,10 @@ template over one user message of text and image parts in the order of the human
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import torch
 from PIL import Image
-
-IMAGE_TAG = re.compile(r"<image(\d*)>")
 
 
 def _video_half_without_torchvision() -> dict:
@@ -38,16 +35,17 @@ def load_processor(path: str | Path):
 
 def user_message(human: str, images) -> tuple[list[dict], list[Image.Image]]:
     """One user message: the human turn's text pieces and an image part where each tag stood, and the images in
-    that order (a server receives the same parts from `openai:URL`)."""
+    that order: the parts `openai:URL` sends a server (openai_chat's tag rule: the newline after a tag goes, as
+    InternVL's chat templates write one after every image part)."""
+    from vimagen.evaluation.policies.openai_chat import IMAGE_TAG
+
     content: list[dict] = []
     ordered: list[Image.Image] = []
-    untagged = iter(range(len(images)))
     pos = 0
     for m in IMAGE_TAG.finditer(human):
         if m.start() > pos:
             content.append({"type": "text", "text": human[pos:m.start()]})
-        k = int(m.group(1)) if m.group(1) else next(untagged)
-        image = images[k]
+        image = images[int(m.group(1))]
         ordered.append(image if isinstance(image, Image.Image) else Image.fromarray(image))
         content.append({"type": "image"})
         pos = m.end()

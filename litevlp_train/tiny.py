@@ -6,7 +6,8 @@ Qwen2 LLM of the same width, depth and heads, tiles of `image_size` pixels (imag
 trained with `tokenizers` on our prompt vocabulary: the converters' templates, plus the texts of a converted set
 when one is given (then merges may cross spaces, which keeps sequences short); digits always stay single tokens, so
 every coordinate is written digit by digit, as LLM tokenizers do. Chat template: Hermes-2
-(<|im_start|>role\\n...<|im_end|>), as InternVL2 uses.
+(<|im_start|>role\\n...<|im_end|>), as InternVL2 uses; an image part of a message renders as `<IMG_CONTEXT>\\n`, as
+InternVL's -hf templates render it (a server's request has the tag's newline in the template, not in its text).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from pathlib import Path
 CHAT_TEMPLATE = (
     "{% for message in messages %}<|im_start|>{{ message['role'] }}\n"
     "{% if message['content'] is string %}{{ message['content'] }}"
-    "{% else %}{% for part in message['content'] %}{% if part['type'] == 'image' %}<IMG_CONTEXT>"
+    "{% else %}{% for part in message['content'] %}{% if part['type'] == 'image' %}<IMG_CONTEXT>\n"
     "{% elif part['type'] == 'text' %}{{ part['text'] }}{% endif %}{% endfor %}{% endif %}<|im_end|>\n"
     "{% endfor %}{% if add_generation_prompt %}<|im_start|>assistant\n{% endif %}"
 )

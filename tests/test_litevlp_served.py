@@ -71,7 +71,7 @@ def test_processor_of_the_export_tiles_as_trained(export, no_moc_run):
     assert type(processor).__name__ == "InternVLProcessor"
     seq = processor.image_seq_length
     frame = Image.fromarray(np.random.default_rng(0).integers(0, 255, (128, 256, 3), dtype=np.uint8))
-    messages, images = user_message("look: <image0> now", [frame])
+    messages, images = user_message("look: <image0>\nnow", [frame])
     text = processor.apply_chat_template(messages, tokenize=False, add_generation_prompt=True)
     for kwargs in ({}, VLLM_MM_PROCESSOR_KWARGS):  # the export alone, and with the documented vLLM kwargs
         batch = processor(text=text, images=images, return_tensors="pt", **kwargs)

@@ -263,7 +263,7 @@ def test_export_serving_loads_in_plain_transformers_with_the_logits_of_moc_off(t
                  "processor_config.json"):
         if (tiny / name).exists():
             (trained / name).write_bytes((tiny / name).read_bytes())
-    result = CliRunner().invoke(app, ["export-serving", str(trained), str(tmp_path / "served")])
+    result = CliRunner().invoke(app, ["export-serving", str(trained), str(tmp_path / "served"), "--drop-moc"])
     assert result.exit_code == 0, result.output
     served = tmp_path / "served"
     config = json.loads((served / "config.json").read_text())
@@ -279,7 +279,7 @@ def test_export_serving_loads_in_plain_transformers_with_the_logits_of_moc_off(t
     for n, k in enumerate(order):
         paths.append(str(tmp_path / f"image{n}.png"))
         images[k].save(paths[-1])
-    pieces = re.split(r"<image\d*>", human)
+    pieces = re.split(r"<image\d*>\n?", human)  # as openai:URL sends them: the template writes the newline
     parts = [p for piece in pieces for p in (None, piece)][1:]  # image slots between the text pieces
     (tmp_path / "request.json").write_text(json.dumps({"parts": parts, "images": paths}))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
