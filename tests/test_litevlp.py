@@ -229,7 +229,8 @@ def test_vimagen_eval_runs_the_litevlp_policy_end_to_end(overfit, tmp_path):
     from litevlp_train.trained_on import TrainedOn
 
     # The checkpoint records what it was trained on; eval defaults to it (no --format given).
-    assert TrainedOn.read(overfit) == TrainedOn("litevlp-m", "collection", 4, ("litevlp-m",))
+    assert TrainedOn.read(overfit) == TrainedOn("litevlp-m", "collection", 4, ("litevlp-m",), moc=True, moc_eps=1e-5,
+                                                moc_scope="all", max_tiles=1, image_size=112)
     out = tmp_path / "eval"
     args = ["eval", "--policy", f"litevlp:{overfit}", "--tasks", "rotate,follow_order",
             "--partitions", "L1", "--episodes", "1", "--max-steps", "2", "--workers", "1", "--out", str(out)]

@@ -121,18 +121,32 @@ def env():
     return {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p), "OMP_NUM_THREADS": "1"}
 
 
-@pytest.mark.parametrize("name", ["litevlp", "transformers"])
-def test_truncated_weights_are_one_line_in_vimagen_eval(export, name, tmp_path):
+def truncated(export, tmp_path):
     broken = tmp_path / "broken"
     shutil.copytree(export, broken)
     weights = broken / "model.safetensors"
     weights.write_bytes(weights.read_bytes()[: weights.stat().st_size // 2])
-    run = subprocess.run([sys.executable, "-m", "vimagen", "eval", "--policy", f"{name}:{broken}", "--tasks",
-                          "rotate", "--partitions", "L1", "--episodes", "1", "--out", str(tmp_path / "eval")],
-                         env=env(), capture_output=True, text=True, timeout=300)
+    return broken
+
+
+EVAL = ["eval", "--tasks", "rotate", "--partitions", "L1", "--episodes", "1", "--out"]
+
+
+def test_truncated_weights_are_one_line_in_vimagen_eval(export, tmp_path):
+    broken = truncated(export, tmp_path)
+    run = subprocess.run([sys.executable, "-m", "vimagen", *EVAL, str(tmp_path / "eval"), "--policy",
+                          f"litevlp:{broken}"], env=env(), capture_output=True, text=True, timeout=300)
     said = run.stderr.strip().splitlines()
     assert run.returncode != 0 and len(said) == 1, run.stderr
-    assert "truncated" in said[0] and "Traceback" not in run.stderr + run.stdout
+    assert "truncated" in said[0] and "model.safetensors" in said[0]
+    assert "Traceback" not in run.stderr + run.stdout and not (tmp_path / "eval").exists()
+    # transformers: the same check, in this process (the same one-line error path, without a second start-up)
+    from vimagen.cli import app as vimagen_app
+
+    result = CliRunner().invoke(vimagen_app, [*EVAL, str(tmp_path / "eval"), "--policy", f"transformers:{broken}"])
+    errors = [line for line in result.output.splitlines() if "error" in line]
+    assert result.exit_code != 0 and len(errors) == 1 and "truncated" in errors[0], result.output
+    assert "Traceback" not in result.output and isinstance(result.exception, SystemExit)
     assert not (tmp_path / "eval").exists()
 
 
@@ -207,3 +221,19 @@ def test_activation_checkpointing_reaches_the_model_non_reentrant(tiny, litevlp_
     finally:
         LiteVLPForConditionalGeneration.activation_checkpointing_enable = original
     assert seen == [{"use_reentrant": False}]
+
+
+def test_the_closed_loop_during_training_runs_moc_as_the_model_records(no_moc_run):
+    from dataclasses import replace
+
+    from litevlp_train.data import ChatEncoder
+    from litevlp_train.model import load_model
+    from litevlp_train.policy import LiteVLPPolicy
+    from litevlp_train.trained_on import CONFIG_KEY, TrainedOn
+
+    model, encoder = load_model(no_moc_run), ChatEncoder.from_pretrained(no_moc_run)
+    assert LiteVLPPolicy.from_model(model, encoder).collator.moc.enabled is False  # --no-moc: evaluated without
+    record = replace(TrainedOn.read(no_moc_run), moc=True, moc_eps=0.25, moc_scope="observations")
+    setattr(model.config, CONFIG_KEY, record.to_dict())
+    moc = LiteVLPPolicy.from_model(model, encoder).collator.moc
+    assert (moc.enabled, moc.eps, moc.scope) == (True, 0.25, "observations")
