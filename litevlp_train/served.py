@@ -20,7 +20,7 @@ def _video_half_without_torchvision() -> dict:
     from transformers import processing_utils, video_processing_utils
 
     if not hasattr(processing_utils.transformers_module, "VideoProcessorMixin"):
-        setattr(processing_utils.transformers_module, "VideoProcessorMixin", video_processing_utils.VideoProcessorMixin)
+        processing_utils.transformers_module.VideoProcessorMixin = video_processing_utils.VideoProcessorMixin
     return {"video_processor": video_processing_utils.BaseVideoProcessor()}
 
 

@@ -380,7 +380,8 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
     model, encoder, dataset, collator = build(model_args, data_args, training_args)
     # transformers 5.27 reads activation_checkpointing(_kwargs); gradient_checkpointing(_kwargs) are its deprecated
     # aliases, copied only in TrainingArguments.__post_init__, so setting the old name here would be ignored.
-    name = "activation_checkpointing" if hasattr(training_args, "activation_checkpointing") else "gradient_checkpointing"
+    name = "activation_checkpointing" if hasattr(training_args, "activation_checkpointing") \
+        else "gradient_checkpointing"
     if getattr(training_args, name) and not getattr(training_args, f"{name}_kwargs"):
         setattr(training_args, f"{name}_kwargs", {"use_reentrant": False})  # non-reentrant: frozen ViT, autocast
     trainer = LiteVLPTrainer(

@@ -1,5 +1,6 @@
 """The served model is the trained model: export-serving's processor tiles as training did, its logits equal the
-litevlp: policy's, a MOC-trained checkpoint is refused, truncated weights are one line, `--eval_every` under torchrun."""
+litevlp: policy's, a MOC-trained checkpoint is refused, truncated weights are one line, `--eval_every` under
+torchrun."""
 
 import json
 import os
@@ -135,7 +136,7 @@ EVAL = ["eval", "--tasks", "rotate", "--partitions", "L1", "--episodes", "1", "-
 def test_truncated_weights_are_one_line_in_vimagen_eval(export, tmp_path):
     broken = truncated(export, tmp_path)
     run = subprocess.run([sys.executable, "-m", "vimagen", *EVAL, str(tmp_path / "eval"), "--policy",
-                          f"litevlp:{broken}"], env=env(), capture_output=True, text=True, timeout=300)
+                          f"litevlp:{broken}"], env=env(), capture_output=True, text=True, timeout=300, check=False)
     said = run.stderr.strip().splitlines()
     assert run.returncode != 0 and len(said) == 1, run.stderr
     assert "truncated" in said[0] and "model.safetensors" in said[0]

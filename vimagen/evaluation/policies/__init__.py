@@ -115,7 +115,7 @@ def _resolve_callable(spec: str, name: str, arg: str | None):
             raise PolicyError(f"policy {spec!r} is not callable")
         return fn
     raise PolicyError(f"unknown policy {spec!r}; choose {', '.join(f'{n}' for n in POLICIES)} "
-                      "(openai:URL, litevlp:CHECKPOINT) or give module:callable")
+                      "(openai:URL, litevlp:CHECKPOINT, transformers:PATH) or give module:callable")
 
 
 def _working_directory_importable() -> None:
