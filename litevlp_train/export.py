@@ -78,14 +78,11 @@ def trained_with_moc(checkpoint: str | Path) -> bool:
 def export_serving(checkpoint: str | Path, out: str | Path, drop_moc: bool = False) -> Path:
     """Write the plain checkpoint of `checkpoint` (a native LiteVLP or InternVL directory) to `out` (complete or
     absent). Raises MOCTrained / ModelError / FileExistsError."""
-    from transformers import InternVLForConditionalGeneration
-    from transformers.utils import logging
-
     from vimagen.writers import atomic_dir
 
     from .data import ChatEncoder
     from .model import check_native
-    from .tiny import save_processor
+    from .tiny import _save_quietly, save_processor
     from .trained_on import TrainedOn
 
     checkpoint, out = Path(checkpoint), Path(out)
@@ -97,16 +94,7 @@ def export_serving(checkpoint: str | Path, out: str | Path, drop_moc: bool = Fal
         raise MOCTrained(f"{checkpoint} was trained with MOC (multi-observation compression), which no server runs: "
                          "served, it would see every static image token and no run lengths; add --drop-moc to export "
                          "it anyway (docs/training.md, section 7), or train for serving with --no-moc")
-    level = logging.get_verbosity()
-    logging.set_verbosity_error()  # the load report would list moc_length_embedding as unexpected: it is dropped
-    try:
-        plain = InternVLForConditionalGeneration.from_pretrained(checkpoint, dtype="auto")
-    finally:
-        logging.set_verbosity(level)
-    for key in LITEVLP_CONFIG_KEYS:
-        if hasattr(plain.config, key):
-            delattr(plain.config, key)
-    plain.config.architectures = [InternVLForConditionalGeneration.__name__]
+    plain = plain_model(checkpoint)
     record = TrainedOn.read(checkpoint)
     tiles = (record.max_tiles if record is not None else None) or 1
     encoder = ChatEncoder.from_pretrained(checkpoint, tiles)
@@ -118,7 +106,29 @@ def export_serving(checkpoint: str | Path, out: str | Path, drop_moc: bool = Fal
     most = tiles + (1 if tiles > 1 else 0)
     serving = Serving(kwargs, encoder.image_seq_length * most + 2, bool(moc))
     with atomic_dir(out) as tmp:
-        plain.save_pretrained(tmp)
+        _save_quietly(plain, tmp)
         save_processor(tmp, encoder.tokenizer, image_processor, encoder.image_seq_length)
         (tmp / SERVING_FILE).write_text(json.dumps(asdict(serving), indent=2) + "\n")
     return out
+
+
+def plain_model(checkpoint: Path):
+    """The checkpoint as `InternVLForConditionalGeneration` without LiteVLP's keys, loaded without the load report
+    (it would list moc_length_embedding as unexpected: it is dropped) or a progress bar (stderr is for errors)."""
+    from transformers import InternVLForConditionalGeneration
+    from transformers.utils import logging
+
+    level, bars = logging.get_verbosity(), logging.is_progress_bar_enabled()
+    logging.set_verbosity_error()
+    logging.disable_progress_bar()
+    try:
+        plain = InternVLForConditionalGeneration.from_pretrained(checkpoint, dtype="auto")
+    finally:
+        logging.set_verbosity(level)
+        if bars:
+            logging.enable_progress_bar()
+    for key in LITEVLP_CONFIG_KEYS:
+        if hasattr(plain.config, key):
+            delattr(plain.config, key)
+    plain.config.architectures = [InternVLForConditionalGeneration.__name__]
+    return plain
