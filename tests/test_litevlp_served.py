@@ -238,3 +238,28 @@ def test_the_closed_loop_during_training_runs_moc_as_the_model_records(no_moc_ru
     setattr(model.config, CONFIG_KEY, record.to_dict())
     moc = LiteVLPPolicy.from_model(model, encoder).collator.moc
     assert (moc.enabled, moc.eps, moc.scope) == (True, 0.25, "observations")
+
+
+def test_export_of_a_dynamic_tiling_run_tiles_as_its_training(no_moc_run, tmp_path):
+    from PIL import Image
+
+    from litevlp_train.data import ChatEncoder
+    from litevlp_train.served import load_processor, user_message
+
+    tiled = tmp_path / "tiled"  # the run's record as if trained with --max_tiles 2
+    shutil.copytree(no_moc_run, tiled, ignore=shutil.ignore_patterns("checkpoint-*", "runs"))
+    config = json.loads((tiled / "config.json").read_text())
+    config["vimagen_trained_on"]["max_tiles"] = 2
+    (tiled / "config.json").write_text(json.dumps(config))
+    result = CliRunner().invoke(app, ["export-serving", str(tiled), str(tmp_path / "out")])
+    assert result.exit_code == 0 and '"max_patches": 2' in result.output, result.output
+    frame = Image.fromarray(np.random.default_rng(1).integers(0, 255, (128, 256, 3), dtype=np.uint8))
+    trained = ChatEncoder.from_pretrained(tiled, max_tiles=2).tiles([frame])[0]
+    processor = load_processor(tmp_path / "out")
+    messages, images = user_message("<image0>\nnow", [frame])
+    text = processor.apply_chat_template(messages, tokenize=False, add_generation_prompt=True)
+    kwargs = json.loads((tmp_path / "out" / "serving.json").read_text())["mm_processor_kwargs"]
+    for given in ({}, kwargs):
+        pixels = processor(text=text, images=images, return_tensors="pt", **given)["pixel_values"]
+        assert pixels.shape[0] == trained.shape[0] == 3  # 2 tiles and the thumbnail, as training cut it
+        torch.testing.assert_close(pixels, trained)
