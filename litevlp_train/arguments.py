@@ -54,6 +54,9 @@ class ModelArguments:
             raise UsageError(f"--lora_r must be >= 0 (got {self.lora_r}); 0 trains every weight")
         if not self.grounding_weight >= 0:
             raise UsageError(f"--grounding_weight must be >= 0 (got {self.grounding_weight})")
+        if self.lora_r and not self.freeze_vision:
+            raise UsageError("--freeze_vision False with --lora_r: LoRA adapts the LLM and keeps the ViT frozen; "
+                             "train the ViT with full fine-tuning (--lora_r 0), or drop --freeze_vision False")
 
     @property
     def moc_config(self) -> MOCConfig:
@@ -65,6 +68,9 @@ class DataArguments:
     data: list[str] = field(metadata={"help": "Converted sets (`vimagen convert` outputs) to mix; several allowed.",
                                       "action": SEVERAL})
     max_tiles: int = field(default=1, metadata={"help": "1: each image is one 448 tile; >1: dynamic tiling."})
+    max_seq_length: int | None = field(default=None, metadata={
+        "help": "Longest sample in tokens, counted before MOC (default: the model's max_position_embeddings); a "
+                "longer sample stops the run with its id (refused, never truncated)."})
     max_samples: int | None = field(default=None, metadata={"help": "Train on the first N samples only."})
     sets: list[str] | None = field(default=None, metadata={
         "help": "Keep only these sets of the data (e.g. d-inbc obj_loc obj_det); default all.", "action": SEVERAL})

@@ -132,11 +132,14 @@ def build(model_args: ModelArguments, data_args: DataArguments, training_args: T
         require_peft()
     # float32 master weights; --bf16 trains under autocast
     model = load_model(model_args.model, attn_implementation=model_args.attn_implementation)
-    # Every checkpoint's config.json says what the model learned (the litevlp: policy's request defaults).
-    setattr(model.config, CONFIG_KEY, TrainedOn.from_sets(data_args.data).to_dict())
     if model_args.freeze_vision:
         freeze_vision(model)
-    encoder = ChatEncoder.from_pretrained(model_args.model, data_args.max_tiles)
+    encoder = ChatEncoder.from_pretrained(model_args.model, data_args.max_tiles, data_args.max_seq_length)
+    # Every checkpoint's config.json says what the model learned and how it saw images (the litevlp: policy's
+    # request defaults, MOC and tiles; export-serving's processor config).
+    record = TrainedOn.from_sets(data_args.data).with_images(model_args.moc_config, data_args.max_tiles,
+                                                             encoder.image_processor)
+    setattr(model.config, CONFIG_KEY, record.to_dict())
     if index is not None:
         model.add_grounding_head(index.textures, index.shapes, model_args.grounding_weight)
     collator = make_collator(model, encoder, model_args.moc_config)
@@ -228,8 +231,12 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
     eval_args = eval_args or EvalArguments()
     check_eval(eval_args)
     model, encoder, dataset, collator = build(model_args, data_args, training_args)
-    if training_args.gradient_checkpointing:
-        training_args.gradient_checkpointing_kwargs = {"use_reentrant": False}
+    # transformers 5.27 reads activation_checkpointing(_kwargs); gradient_checkpointing(_kwargs) are its deprecated
+    # aliases, copied only in TrainingArguments.__post_init__, so setting the old name here would be ignored.
+    name = "activation_checkpointing" if hasattr(training_args, "activation_checkpointing") \
+        else "gradient_checkpointing"
+    if getattr(training_args, name) and not getattr(training_args, f"{name}_kwargs"):
+        setattr(training_args, f"{name}_kwargs", {"use_reentrant": False})  # non-reentrant: frozen ViT, autocast
     trainer = LiteVLPTrainer(
         model=model,
         args=training_args,

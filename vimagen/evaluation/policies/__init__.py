@@ -25,6 +25,7 @@ from vimagen.evaluation.policies.base import OracleHint, Policy, PolicyError, Po
 ENTRY_POINTS = "vimagen.policies"  # the entry-point group of the policies' factories
 TAKES_NO_ARG = ("oracle", "detector-oracle")
 EXTRA_HINT = {"litevlp": "install the train extra: pip install -e '.[train]'",
+              "transformers": "install the train extra: pip install -e '.[train]'",
               "openai": "install the openai client: pip install openai"}
 
 __all__ = ["ENTRY_POINTS", "OracleHint", "Policy", "PolicyError", "Request", "check_policy", "load_policy",
@@ -133,7 +134,7 @@ def _resolve_callable(spec: str, name: str, arg: str | None):
         raise PolicyError(f"unknown policy {spec!r}: no policy is registered (the entry points of "
                           f"{ENTRY_POINTS!r}); install vimagen (pip install -e .) or give module:callable")
     raise PolicyError(f"unknown policy {spec!r}; choose {', '.join(registered())} "
-                      "(openai:URL, litevlp:CHECKPOINT) or give module:callable")
+                      "(openai:URL, litevlp:CHECKPOINT, transformers:PATH) or give module:callable")
 
 
 def _working_directory_importable() -> None:
