@@ -152,5 +152,5 @@ def test_lora_trains_the_grounding_head_merges_without_it_and_refuses_an_unfroze
 
     refused = CliRunner().invoke(app, ["train", "--data", str(aux / "d-inbc"), "--model", str(aux / "model"),
                                        "--out", str(tmp_path / "r"), "--lora-r", "4", "--freeze_vision", "False"])
-    assert refused.exit_code == 1 and "--freeze_vision False" in refused.output
+    assert refused.exit_code == 2 and "--freeze_vision False" in refused.output
     assert len(refused.output.strip().splitlines()) == 1 and not (tmp_path / "r").exists()

@@ -27,7 +27,8 @@ VLLM_MM_PROCESSOR_KWARGS = {"crop_to_patches": False, "min_patches": 1, "max_pat
 @pytest.fixture(scope="module")
 def no_moc_run(tiny, litevlp_m, hf_cache, tmp_path_factory):
     """A --no-moc run of two steps on the tiny model (its record says MOC off, one tile, 112-pixel tiles)."""
-    from litevlp_train.train import parse, train
+    from litevlp_train.arguments import parse
+    from litevlp_train.train import train
 
     out = tmp_path_factory.mktemp("runs") / "no-moc"
     train(*parse(["--model", str(tiny), "--data", str(litevlp_m), "--output_dir", str(out), "--moc", "False",
@@ -111,7 +112,7 @@ def test_export_refuses_a_moc_trained_checkpoint_unless_told_to_drop_moc(no_moc_
     config["vimagen_trained_on"]["moc"] = True
     (moc_run / "config.json").write_text(json.dumps(config))
     refused = CliRunner().invoke(app, ["export-serving", str(moc_run), str(tmp_path / "out")])
-    assert refused.exit_code == 1 and "MOC" in refused.output and "--drop-moc" in refused.output
+    assert refused.exit_code == 2 and "MOC" in refused.output and "--drop-moc" in refused.output
     assert len(refused.output.strip().splitlines()) == 1 and not (tmp_path / "out").exists()
     dropped = CliRunner().invoke(app, ["export-serving", str(moc_run), str(tmp_path / "out"), "--drop-moc"])
     assert dropped.exit_code == 0, dropped.output
@@ -184,7 +185,8 @@ def test_eval_every_under_torchrun_with_two_processes(tiny, litevlp_m, tmp_path)
 
 def test_a_sample_over_the_sequence_limit_is_refused_naming_it(tiny, litevlp_m, hf_cache, tmp_path):
     from litevlp_train.data import ChatEncoder, DataError
-    from litevlp_train.train import parse, train
+    from litevlp_train.arguments import parse
+    from litevlp_train.train import train
 
     assert ChatEncoder.from_pretrained(tiny).max_length == 8192  # the LLM's max_position_embeddings
     human, images, roles = request(litevlp_m, hf_cache)
@@ -202,7 +204,8 @@ def test_a_sample_over_the_sequence_limit_is_refused_naming_it(tiny, litevlp_m, 
 
 
 def test_activation_checkpointing_reaches_the_model_non_reentrant(tiny, litevlp_m, hf_cache, tmp_path):
-    from litevlp_train.train import parse, train
+    from litevlp_train.arguments import parse
+    from litevlp_train.train import train
 
     seen = []
     from litevlp_train.model import LiteVLPForConditionalGeneration

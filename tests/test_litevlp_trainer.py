@@ -266,7 +266,7 @@ def test_export_serving_loads_in_plain_transformers_with_the_logits_of_moc_off(t
         if (tiny / name).exists():
             (trained / name).write_bytes((tiny / name).read_bytes())
     refused = CliRunner().invoke(app, ["export-serving", str(trained), str(tmp_path / "served")])
-    assert refused.exit_code == 1 and "trained with MOC" in refused.output  # no record: the trained embedding says so
+    assert refused.exit_code == 2 and "trained with MOC" in refused.output  # no record: the trained embedding says so
     result = CliRunner().invoke(app, ["export-serving", str(trained), str(tmp_path / "served"), "--drop-moc"])
     assert result.exit_code == 0, result.output
     served = tmp_path / "served"
