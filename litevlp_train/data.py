@@ -221,20 +221,21 @@ def row_turns(row: dict) -> tuple[str, str]:
 
 def conversation_shards(directory: str | Path) -> list[Path]:
     """The Parquet shards of one converted set (checked against its meta.json)."""
+    from converters.episodes import ConvertError
+    from converters.meta import META, ConversionMeta
+
     path = Path(directory)
-    meta_path = path / "meta.json"
     try:
-        meta = json.loads(meta_path.read_text())
-    except (FileNotFoundError, NotADirectoryError):
-        raise DataError(f"{meta_path} not found; give a directory made by `vimagen convert`") from None
-    except ValueError as err:
-        raise DataError(f"{meta_path} is not JSON ({err}); run `vimagen convert` again") from None
-    if not isinstance(meta, dict) or meta.get("kind") != "conversations":
-        kind = meta.get("kind") if isinstance(meta, dict) else None
-        raise DataError(f"{path} is not a conversation set (kind {kind!r}); run `vimagen convert`")
-    if not meta.get("complete"):
+        meta = ConversionMeta.read(path)
+    except ConvertError as err:
+        raise DataError(str(err)) from None
+    if meta is None:
+        if not (path / META).is_file():
+            raise DataError(f"{path / META} not found; give a directory made by `vimagen convert`")
+        raise DataError(f"{path} is not a conversation set (its {META} is another kind); run `vimagen convert`")
+    if not meta.complete:
         raise DataError(f"{path} is an unfinished conversion; run the same `vimagen convert` command again")
-    shards = [path / name for name in meta.get("shards", [])] or sorted(path.glob("*.parquet"))
+    shards = [path / name for name in meta.shards or []] or sorted(path.glob("*.parquet"))
     if not shards:
         raise DataError(f"{path} holds no shards; convert a dataset with episodes")
     return shards

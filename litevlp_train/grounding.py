@@ -18,10 +18,12 @@ import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
+from converters.geometry import BOX
+
 from .constants import CURRENT_OBSERVATION_ROLES, IGNORE_INDEX
 
 BACKGROUND = 0
-BOX = re.compile(r"<p>(.*?)</p> at <b>\(([-\d.]+), ([-\d.]+)\), \{([-\d.]+), ([-\d.]+)\}</b>")
+NAMED_BOX = re.compile(r"<p>(.*?)</p> at " + BOX.pattern)  # a D-inBC description: the name, then its box
 
 
 @dataclass(frozen=True)
@@ -63,7 +65,7 @@ class BoxIndex:
             if row["set"] != "obj_det" or row["step"] is None or row["step"] < 0:
                 continue  # prompt-asset frames: their boxes are not an observation's
             answer = next(t["value"] for t in row["conversations"] if t["from"] == "gpt")
-            boxes = [Box(m[0], *map(float, m[1:])) for m in BOX.findall(answer)]
+            boxes = [Box(m[0], *map(float, m[1:])) for m in NAMED_BOX.findall(answer)]
             index.frames[(row["episode"], int(row["step"]))] = boxes
         parts = [split_name(b.name) for boxes in index.frames.values() for b in boxes]
         index.textures = sorted({t for t, _ in parts})

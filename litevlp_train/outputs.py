@@ -15,6 +15,8 @@ import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from converters.episodes import ConvertError
+from converters.meta import ConversionMeta
 from vimagen.cliutil import UsageError, check_apart, check_out_path, real_path
 from vimagen.generation.manifest import differences
 from vimagen.writers import TEMP_NAME, write_json_atomic
@@ -59,9 +61,10 @@ def _inputs(model_args, data_args) -> list[Path]:
     for d in map(Path, data_args.data):
         paths.append(d)
         try:
-            source = json.loads((d / "meta.json").read_text()).get("source", {}).get("path")
-        except (OSError, ValueError, AttributeError):
-            source = None
+            meta = ConversionMeta.read(d)
+        except ConvertError:
+            meta = None
+        source = meta.source.get("path") if meta is not None else None
         if source and Path(source).exists():
             paths.append(Path(source))
     return paths

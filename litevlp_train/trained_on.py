@@ -49,12 +49,14 @@ class TrainedOn:
 
     @classmethod
     def from_sets(cls, directories: Sequence[str | Path]) -> TrainedOn:
+        from converters.meta import ConversionMeta
         from converters.samples import MAIN_FORMATS
 
         mains: list[tuple] = []
         names: list[str] = []
         for directory in directories:
-            options = json.loads((Path(directory) / "meta.json").read_text()).get("options") or {}
+            meta = ConversionMeta.read(directory)  # the sets were checked by data.conversation_shards
+            options = meta.options if meta is not None else {}
             fmt = options.get("format")
             names.append(str(fmt))
             if fmt in MAIN_FORMATS:
