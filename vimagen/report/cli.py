@@ -7,8 +7,6 @@ from pathlib import Path
 
 import typer
 
-PLAIN_SECONDS = 5.0  # a progress line this often
-
 
 def report_command(
     source: Path = typer.Argument(..., help="What to report: the --out of vimagen eval, vimagen sweep or vimagen "
@@ -20,6 +18,7 @@ def report_command(
     intervals, every episode filterable by task, partition and outcome, a page per episode with the action drawn
     on each observation and the answer as written; a sweep's plot and table; a learning run's curves."""
     from vimagen.cliutil import UsageError, check_out_path, console, fail, plural
+    from vimagen.generation.progress import PLAIN_SECONDS
     from vimagen.report import ReportError, write_report
     from vimagen.report.site import DamagedInput
 
