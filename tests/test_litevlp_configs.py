@@ -29,26 +29,31 @@ def training_args(tmp_path, *extra):
                   "4", *extra])[2]
 
 
-def test_zero2_config_is_complete_once_the_trainer_fills_its_auto_values(tiny_model, tmp_path):
+def filled_deepspeed(name: str, model, tmp_path):
+    """The shipped DeepSpeed config `name` as the Trainer fills its "auto" values for `training_args`: transformers'
+    filling over accelerate's parsing, without the deepspeed package's version check (deepspeed does not install on
+    every CPU machine)."""
     from accelerate.utils.deepspeed import HfDeepSpeedConfig as Parsed
     from transformers.integrations.deepspeed import HfTrainerDeepSpeedConfig
 
-    path = CONFIGS / "zero2.json"
-    raw = json.loads(path.read_text())
-    assert raw["zero_optimization"]["stage"] == 2 and "offload_optimizer" not in raw["zero_optimization"]
-
     class Filled(HfTrainerDeepSpeedConfig, Parsed):
-        """transformers' "auto" filling over accelerate's parsing, without the deepspeed package's version check
-        (deepspeed does not install on every CPU machine)."""
+        pass
 
     config = Filled.__new__(Filled)
-    Parsed.__init__(config, str(path))
+    Parsed.__init__(config, str(CONFIGS / name))
     config._dtype, config.mismatches = None, []
     args = training_args(tmp_path)
     config.trainer_config_process(args)
-    config.trainer_config_finalize(args, tiny_model, num_training_steps=100)
+    config.trainer_config_finalize(args, model, num_training_steps=100)
+    assert "auto" not in json.dumps(config.config), config.config
+    return config
+
+
+def test_zero2_config_is_complete_once_the_trainer_fills_its_auto_values(tiny_model, tmp_path):
+    raw = json.loads((CONFIGS / "zero2.json").read_text())
+    assert raw["zero_optimization"]["stage"] == 2 and "offload_optimizer" not in raw["zero_optimization"]
+    config = filled_deepspeed("zero2.json", tiny_model, tmp_path)
     filled = config.config
-    assert "auto" not in json.dumps(filled), filled
     assert filled["train_micro_batch_size_per_gpu"] == 2 and filled["gradient_accumulation_steps"] == 4
     assert filled["optimizer"]["params"]["lr"] == 3e-5 and filled["optimizer"]["params"]["weight_decay"] == 0.01
     assert filled["optimizer"]["params"]["betas"] == [0.9, 0.999]  # LiteVLP's recipe, from the arguments
@@ -58,21 +63,8 @@ def test_zero2_config_is_complete_once_the_trainer_fills_its_auto_values(tiny_mo
 
 
 def test_zero3_config_is_complete_and_saves_whole_weights(tiny_model, tmp_path):
-    from accelerate.utils.deepspeed import HfDeepSpeedConfig as Parsed
-    from transformers.integrations.deepspeed import HfTrainerDeepSpeedConfig
-
-    class Filled(HfTrainerDeepSpeedConfig, Parsed):
-        """As in the ZeRO-2 test: transformers' filling over accelerate's parsing, no deepspeed package needed."""
-
-    path = CONFIGS / "zero3.json"
-    config = Filled.__new__(Filled)
-    Parsed.__init__(config, str(path))
-    config._dtype, config.mismatches = None, []
-    args = training_args(tmp_path)
-    config.trainer_config_process(args)
-    config.trainer_config_finalize(args, tiny_model, num_training_steps=100)
+    config = filled_deepspeed("zero3.json", tiny_model, tmp_path)
     filled = config.config
-    assert "auto" not in json.dumps(filled), filled
     assert config.is_zero3() and filled["zero_optimization"]["stage3_gather_16bit_weights_on_model_save"] is True
     hidden = tiny_model.config.text_config.hidden_size
     assert filled["zero_optimization"]["stage3_param_persistence_threshold"] == 10 * hidden
