@@ -84,3 +84,12 @@ class ConversionMeta:
     def get(self, key: str, default=None):
         """Any other entry (the counts: samples, episodes, sets, tasks; command)."""
         return self.data.get(key, default)
+
+
+def is_conversion(path: Path) -> bool:
+    """Whether `path` is a directory `vimagen convert` wrote (its meta.json says so); a meta.json that does not read
+    is no conversion's."""
+    try:
+        return path.is_dir() and ConversionMeta.read(path) is not None
+    except (OSError, ValueError):  # ConvertError is a ValueError
+        return False

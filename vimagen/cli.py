@@ -56,15 +56,6 @@ def _root(version: bool = typer.Option(False, "--version", callback=_version, is
     """Generate VIMA-style tabletop robot data and the conversation datasets trained on it."""
 
 
-def is_conversion(path: Path) -> bool:
-    from converters.meta import ConversionMeta
-
-    try:
-        return path.is_dir() and ConversionMeta.read(path) is not None
-    except (OSError, ValueError):  # ConvertError: a meta.json that does not read is no conversion's
-        return False
-
-
 def check_dataset_dir(path: Path, command: str) -> None:
     """`stats` and `validate` take a directory of `vimagen generate`: say what was given instead."""
     if path.is_file():
@@ -216,6 +207,7 @@ def generate(
 @one_line_errors()
 def stats(dataset: Path = typer.Argument(..., help="A generated dataset directory.")) -> None:
     """Episodes and actions per task and partition, oracle successes and failures, sizes."""
+    from converters.meta import is_conversion
     from vimagen.generation.stats import COLUMNS, dataset_stats, rows
 
     try:
@@ -305,6 +297,7 @@ def show(
 ) -> None:
     """Draw one episode as a contact sheet: prompt, prompt assets, every observation, actions drawn on them
     (a legend on the sheet says the marks: red pick / sweep start, blue place / sweep end, rotations in degrees)."""
+    from converters.meta import is_conversion
     from vimagen.dataset import DamagedShard, find_episode, load_episode
     from vimagen.quiet import silenced
     from vimagen.show import IMAGE_SUFFIXES, DamagedEpisode, contact_sheet, write_image

@@ -9,7 +9,6 @@ Templates, the stylesheet and the filter script are package data in `templates/`
 """
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +28,7 @@ class Report:
 
 def input_kind(path: Path) -> str:
     """What `path` is, one of KINDS. Raises ReportError naming what a report can be made of."""
+    from converters.meta import is_conversion
     from vimagen.report.dataset import is_dataset
     from vimagen.report.evaluation import is_evaluation
     from vimagen.report.learning import is_learning_run
@@ -41,11 +41,7 @@ def input_kind(path: Path) -> str:
     for kind, test in zip(KINDS, (is_evaluation, is_sweep, is_learning_run, is_dataset)):
         if test(path):
             return kind
-    try:  # a conversion's meta.json (the test of vimagen.cli.is_conversion, which this package does not import)
-        converted = json.loads((path / "meta.json").read_text()).get("kind") == "conversations"
-    except (OSError, ValueError, AttributeError):
-        converted = False
-    if converted:
+    if is_conversion(path):
         raise ReportError(f"{path} is a conversion (of `vimagen convert`); report the dataset it was converted from")
     raise ReportError(f"{path} is not an evaluation (eval.json), a sweep (sweep.json), a learning run (report.json "
                       "of benchmarks/learn.py) or a generated dataset (manifest.json); give one of those")
@@ -54,7 +50,7 @@ def input_kind(path: Path) -> str:
 def write_report(source: Path, out: Path, on_episode: Callable[[], None] | None = None) -> Report:
     """Read `source` and write (or finish) its report in `out`. Raises ReportError (one line) for an input that is
     not one of KINDS or an output that is not this report's."""
-    from vimagen.generation.generate import locked
+    from vimagen.generation.lock import locked
     from vimagen.report import dataset, evaluation, learning, sweep
     from vimagen.report.site import check_site, open_site
 
