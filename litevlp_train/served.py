@@ -35,23 +35,17 @@ def load_processor(path: str | Path):
 
 def user_message(human: str, images) -> tuple[list[dict], list[Image.Image]]:
     """One user message: the human turn's text pieces and an image part where each tag stood, and the images in
-    that order: the parts `openai:URL` sends a server (openai_chat's tag rule: the newline after a tag goes, as
-    InternVL's chat templates write one after every image part)."""
-    from vimagen.evaluation.policies.openai_chat import IMAGE_TAG
+    that order: the parts `openai:URL` sends a server (openai_chat.tagged_parts, its tag rule)."""
+    from vimagen.evaluation.policies.openai_chat import tagged_parts
 
-    content: list[dict] = []
     ordered: list[Image.Image] = []
-    pos = 0
-    for m in IMAGE_TAG.finditer(human):
-        if m.start() > pos:
-            content.append({"type": "text", "text": human[pos:m.start()]})
-        image = images[int(m.group(1))]
+
+    def image_part(k: int) -> dict:
+        image = images[k]
         ordered.append(image if isinstance(image, Image.Image) else Image.fromarray(image))
-        content.append({"type": "image"})
-        pos = m.end()
-    if pos < len(human):
-        content.append({"type": "text", "text": human[pos:]})
-    return [{"role": "user", "content": content}], ordered
+        return {"type": "image"}
+
+    return [{"role": "user", "content": tagged_parts(human, len(images), image_part)}], ordered
 
 
 class TransformersPolicy:

@@ -14,6 +14,7 @@ import base64
 import math
 import os
 import re
+from collections.abc import Callable
 
 from vimagen.evaluation.policies.base import PolicyError, PolicyUnreachable, Request
 from vimagen.recorder import encode_png
@@ -77,22 +78,34 @@ def check(arg: str | None, model: str | None = None, timeout: float = 60.0, retr
         raise PolicyError(f"the server at {url} lists no model; name one with --model")
 
 
-def message_content(request: Request) -> list[dict]:
-    """The user message's parts: text pieces and images in the order of the human turn's image tags."""
+def tagged_parts(human: str, n_images: int, image_part: Callable[[int], dict], request_id: str = "") -> list[dict]:
+    """A human turn as chat message parts: its text pieces, and `image_part(k)` where the tag <imagek> stood (the
+    newline after a tag goes: InternVL's chat templates write one after every image part). Raises PolicyError for
+    a tag with no image."""
     parts: list[dict] = []
     pos = 0
-    for m in IMAGE_TAG.finditer(request.human):
+    for m in IMAGE_TAG.finditer(human):
         if m.start() > pos:
-            parts.append({"type": "text", "text": request.human[pos:m.start()]})
+            parts.append({"type": "text", "text": human[pos:m.start()]})
         k = int(m.group(1))
-        if k >= len(request.images):
-            raise PolicyError(f"request {request.id} names <image{k}> but has {len(request.images)} images")
-        data = base64.b64encode(encode_png(request.images[k])).decode("ascii")
-        parts.append({"type": "image_url", "image_url": {"url": f"data:image/png;base64,{data}"}})
+        if k >= n_images:
+            raise PolicyError(f"request {request_id} names <image{k}> but has {n_images} images")
+        parts.append(image_part(k))
         pos = m.end()
-    if pos < len(request.human):
-        parts.append({"type": "text", "text": request.human[pos:]})
+    if pos < len(human):
+        parts.append({"type": "text", "text": human[pos:]})
     return parts
+
+
+def message_content(request: Request) -> list[dict]:
+    """The user message's parts: text pieces and images (PNG data URLs) in the order of the human turn's image
+    tags."""
+
+    def image_url(k: int) -> dict:
+        data = base64.b64encode(encode_png(request.images[k])).decode("ascii")
+        return {"type": "image_url", "image_url": {"url": f"data:image/png;base64,{data}"}}
+
+    return tagged_parts(request.human, len(request.images), image_url, request.id)
 
 
 class OpenAIChatPolicy:
