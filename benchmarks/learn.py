@@ -36,6 +36,7 @@ from typing import IO
 from converters.retries import RETRY_SETS
 from litevlp_train.tiny import TOKENIZER_STYLES
 from vimagen.evaluation.summary import wilson  # Wilson 95 % interval, percent
+from vimagen.sim.partitions import PARTITIONS
 
 FORMATS = ("d-inbc", "litevlp-m")  # the request formats the loop trains: one image, or goal and history images
 ONE_STEP_TASKS = ("visual_manipulation", "rotate", "scene_understanding", "novel_noun")
@@ -114,7 +115,10 @@ class LearnOptions:
     eval_episodes: int = 20
     """Closed-loop episodes per task of the final evaluations (untrained and trained)."""
     first_seed: int = 200_000
-    """First L1 seed of the final evaluations."""
+    """First seed of the final evaluations (in each partition)."""
+    eval_partitions: str = "L1"
+    """Comma list of the partitions of the final evaluations (L1, L2, L3, L4): L1's are eval-untrained and
+    eval-trained, another's eval-untrained-L2 and so on; the report has a table per partition."""
     max_tokens: int = 192
     """Longest answer generated in closed loop (an untrained model writes to the limit)."""
     image_cache_mb: float = 0.0
@@ -130,6 +134,10 @@ class LearnOptions:
     @property
     def task_names(self) -> tuple[str, ...]:
         return TASK_GROUPS.get(self.tasks) or tuple(t for t in self.tasks.split(",") if t)
+
+    @property
+    def partitions(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(p.strip() for p in self.eval_partitions.split(",") if p.strip()))
 
     @property
     def task_list(self) -> str:
@@ -177,6 +185,9 @@ class LearnOptions:
             sys.exit(f"learn: --retry-misses must be >= 1 (got {self.retry_misses})")
         if not self.task_names:
             sys.exit("learn: --tasks names no task")
+        if bad := [p for p in self.partitions if p not in PARTITIONS[1:]] or not self.partitions:
+            sys.exit(f"learn: --eval-partitions must be a comma list of {', '.join(PARTITIONS[1:])} (got "
+                     f"{self.eval_partitions!r}{': ' + ', '.join(bad) if bad else ''})")
         return replace(self, sets=sets)
 
 
@@ -274,20 +285,18 @@ def curve(run: Path) -> list[dict]:
     return rows
 
 
-def report(o: LearnOptions, stages: Stages, work: Path) -> str:
-    before, after = eval_figures(work / "eval-untrained"), eval_figures(work / "eval-trained")
-    layout = "" if o.format == "d-inbc" and not o.uses_moc else f"{o.format}, MOC {'on' if o.uses_moc else 'off'}, "
-    misses = f" (1-{o.retry_misses} misses)" if o.retry_misses > 1 else ""
-    lines = [f"# Learning loop ({layout}{o.preset}, {o.episodes_per_task} episodes per task, sets {o.sets}"
-             f"{' (1:1 mix)' if o.mix else ''}{', retry samples' + misses if o.retry_samples else ''}"
-             f"{', grouped by length' if o.group_by_length else ''}, "
-             f"batch {o.batch}, lr {o.lr}, grounding weight {o.grounding_weight}, seed {o.seed}, "
-             f"device {o.device})", ""]
-    if o.tasks in TASK_GROUPS:
-        lines += [f"Tasks: {o.tasks} = {', '.join(o.task_names)}.", ""]
-    lines += [f"Closed loop: L1, {o.eval_episodes} episodes per task, seeds {o.first_seed}.. "
-              "(success %, Wilson 95 % interval; first answers that parse).", "",
-              "| task | untrained | trained | 95 % CI | first answers parsed |", "|---|---|---|---|---|"]
+def eval_dir(work: Path, which: str, partition: str) -> Path:
+    """The final evaluation of the untrained or trained model on a partition: WORK/eval-trained for L1 (as the loop
+    has always written it), WORK/eval-trained-L2 for L2."""
+    return work / (f"eval-{which}" + ("" if partition == "L1" else f"-{partition}"))
+
+
+def success_table(o: LearnOptions, partition: str, before: dict, after: dict) -> list[str]:
+    """The per-task closed-loop table of one partition: untrained and trained success, the Wilson interval, the
+    first answers that parse, and the mean over the tasks."""
+    lines = [f"Closed loop: {partition}, {o.eval_episodes} episodes per task, seeds {o.first_seed}.. "
+             "(success %, Wilson 95 % interval; first answers that parse).", "",
+             "| task | untrained | trained | 95 % CI | first answers parsed |", "|---|---|---|---|---|"]
     tot = {"n": 0, "success": 0, "first_parsed": 0}
     rates = []
     for task in o.task_names:
@@ -304,7 +313,23 @@ def report(o: LearnOptions, stages: Stages, work: Path) -> str:
     lines.append(f"| **mean** | {100 * b_tot[0] / max(b_tot[1], 1):.1f} (n={b_tot[1]}) | "
                  f"**{sum(rates) / max(len(rates), 1):.1f}** (n={tot['n']}) | {lo:.1f}-{hi:.1f} | "
                  f"{tot['first_parsed']}/{tot['n']} ({100 * tot['first_parsed'] / max(tot['n'], 1):.0f} %) |")
-    lines += ["", "Learning curve (logged during training; held-out teacher-forced figures, and closed-loop figures on "
+    return lines + [""]
+
+
+def report(o: LearnOptions, stages: Stages, work: Path) -> str:
+    layout = "" if o.format == "d-inbc" and not o.uses_moc else f"{o.format}, MOC {'on' if o.uses_moc else 'off'}, "
+    misses = f" (1-{o.retry_misses} misses)" if o.retry_misses > 1 else ""
+    lines = [f"# Learning loop ({layout}{o.preset}, {o.episodes_per_task} episodes per task, sets {o.sets}"
+             f"{' (1:1 mix)' if o.mix else ''}{', retry samples' + misses if o.retry_samples else ''}"
+             f"{', grouped by length' if o.group_by_length else ''}, "
+             f"batch {o.batch}, lr {o.lr}, grounding weight {o.grounding_weight}, seed {o.seed}, "
+             f"device {o.device})", ""]
+    if o.tasks in TASK_GROUPS:
+        lines += [f"Tasks: {o.tasks} = {', '.join(o.task_names)}.", ""]
+    for partition in o.partitions:
+        lines += success_table(o, partition, eval_figures(eval_dir(work, "untrained", partition)),
+                               eval_figures(eval_dir(work, "trained", partition)))
+    lines += ["Learning curve (logged during training; held-out teacher-forced figures, and closed-loop figures on "
               f"{o.loop_episodes} episodes per task of seeds {o.first_seed + 10_000}..):", "",
               "| step | train loss | held-out loss | token acc | coord-digit loss | coord-digit acc | success | "
               "pick dist (m) | picks within 4 cm | pick spread (m) |", "|---|---|---|---|---|---|---|---|---|---|"]
@@ -371,10 +396,17 @@ def make_model(stages: Stages, o: LearnOptions, work: Path, data: list[Path]) ->
     return model
 
 
-def evaluate(stages: Stages, o: LearnOptions, name: str, checkpoint: Path, out: Path) -> None:
-    """`vimagen eval` of a checkpoint on L1 (requests in the loop's format; d-inbc is eval's default)."""
+def evaluate(stages: Stages, o: LearnOptions, which: str, checkpoint: Path, work: Path) -> None:
+    """`vimagen eval` of the untrained or trained checkpoint on each of --eval-partitions, into eval_dir (requests
+    in the loop's format; d-inbc is eval's default)."""
+    for partition in o.partitions:
+        evaluate_on(stages, o, f"eval {which}" + ("" if partition == "L1" else f" {partition}"), checkpoint,
+                    partition, eval_dir(work, which, partition))
+
+
+def evaluate_on(stages: Stages, o: LearnOptions, name: str, checkpoint: Path, partition: str, out: Path) -> None:
     fmt = [] if o.format == "d-inbc" else ["--format", o.format]
-    stages.run(name, ["vimagen", "eval", "--policy", f"litevlp:{checkpoint}", "--partitions", "L1", "--tasks",
+    stages.run(name, ["vimagen", "eval", "--policy", f"litevlp:{checkpoint}", "--partitions", partition, "--tasks",
                       o.task_list, *fmt, "--episodes", str(o.eval_episodes), "--first-seed", str(o.first_seed),
                       "--max-tokens", str(o.max_tokens), "--workers", "1" if o.device == "cuda" else str(o.workers),
                       "--out", str(out)])
@@ -419,6 +451,9 @@ def write_report(o: LearnOptions, stages: Stages, work: Path, run: Path) -> str:
     (work / "report.json").write_text(json.dumps({"args": {k: str(v) for k, v in asdict(o).items()},
                                                   "untrained": eval_figures(work / "eval-untrained"),
                                                   "trained": eval_figures(work / "eval-trained"),
+                                                  "partitions": {p: {w: eval_figures(eval_dir(work, w, p))
+                                                                     for w in ("untrained", "trained")}
+                                                                 for p in o.partitions},
                                                   "curve": curve(run), "seconds": stages.times}, indent=2))
     return text
 
@@ -432,9 +467,9 @@ def main(argv: list[str] | None = None, runner: Runner = run_process) -> None:
     generate(stages, options, work)
     data = convert(stages, options, work)
     model = make_model(stages, options, work, data)
-    evaluate(stages, options, "eval untrained", model, work / "eval-untrained")
+    evaluate(stages, options, "untrained", model, work)
     run = train(stages, options, work, data, model)
-    evaluate(stages, options, "eval trained", run, work / "eval-trained")
+    evaluate(stages, options, "trained", run, work)
     print(write_report(options, stages, work, run))
 
 

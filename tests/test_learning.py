@@ -313,7 +313,7 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
     ran: list[list[str]] = []
     work = tmp_path / "plan"
     learn.main(["--work", str(work), "--tasks", "long-horizon", "--format", "litevlp-m", "--no-moc",
-                "--image-cache-mb", "512"], runner=lambda argv, log: ran.append(argv) or 0)
+                "--image-cache-mb", "512", "--eval-partitions", "L1,L3"], runner=lambda argv, log: ran.append(argv) or 0)
     seven = ("rearrange,rearrange_then_restore,follow_order,same_shape,manipulate_old_neighbor,"
              "pick_in_order_then_restore,sweep_without_exceeding")
     assert ran[0][:4] == ["vimagen", "generate", "--tasks", seven] and ran[0][5] == str(7 * 1000)
@@ -321,13 +321,20 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
     assert "--no-moc" in train and "--image_cache_mb 512.0" in train
     report = (work / "report.md").read_text()
     assert f"Tasks: long-horizon = {seven.replace(',', ', ')}." in report and "litevlp-m, MOC off" in report
-    assert all(f"| {task} | 0.0 (n=0) |" in report for task in seven.split(","))  # a row per task (none was run)
+    assert all(report.count(f"| {task} | 0.0 (n=0) |") == 2 for task in seven.split(","))  # a row per task, partition
+    evals = [(a[a.index("--partitions") + 1], a[a.index("--policy") + 1], a[-1]) for a in ran if a[1] == "eval"]
+    model, run = f"litevlp:{work / 'model'}", f"litevlp:{work / 'run'}"
+    assert evals == [("L1", model, str(work / "eval-untrained")), ("L3", model, str(work / "eval-untrained-L3")),
+                     ("L1", run, str(work / "eval-trained")), ("L3", run, str(work / "eval-trained-L3"))]
+    assert "Closed loop: L1, 20 episodes" in report and "Closed loop: L3, 20 episodes" in report
+    assert set(json.loads((work / "report.json").read_text())["partitions"]) == {"L1", "L3"}
     for argv, message in ((["--format", "litevlp-m", "--sets", "d-inbc,obj_loc"], "--sets must hold litevlp-m"),
                           (["--format", "litevlp-m", "--mix"], "does not go with --format litevlp-m"),
-                          (["--retry-misses", "0"], "--retry-misses must be >= 1")):
+                          (["--retry-misses", "0"], "--retry-misses must be >= 1"),
+                          (["--eval-partitions", "L1,L5"], "--eval-partitions must be a comma list of L1, L2")):
         with pytest.raises(SystemExit, match=message):
             learn.main(["--work", str(tmp_path / "refused"), *argv], runner=lambda argv, log: ran.append(argv) or 0)
-    assert not (tmp_path / "refused").exists() and len(ran) == 9  # those of the first run only
+    assert not (tmp_path / "refused").exists() and len(ran) == 11  # those of the first run only
 
 
 def test_the_image_cache_gives_the_samples_the_uncached_path_gives(learn_loop):
@@ -404,3 +411,36 @@ def test_compare_sweeps_draws_several_policies_in_one_plot(tmp_path):
     assert again.exit_code != 0 and "exists" in again.output and len(again.output.strip().splitlines()) == 1
     bad = runner.invoke(vimagen_app, ["compare-sweeps", str(tmp_path), "--out", str(tmp_path / "x")])
     assert bad.exit_code != 0 and "is not a finished sweep" in bad.output
+
+
+def test_arms_prints_the_arms_side_by_side_with_the_difference_and_its_interval(tmp_path, capsys):
+    """benchmarks/arms.py: each arm's per-task success with n and Wilson interval, per partition, and the reference
+    arm's difference from each other one with Newcombe's interval (his 1998 worked example: 56/70 - 48/80)."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import arms
+
+    d, lo, hi = arms.newcombe((56, 70), (48, 80))
+    assert (round(d, 2), round(lo, 2), round(hi, 2)) == (20.0, 5.24, 33.39)
+
+    def work(name: str, fmt: str, moc: str, l1: dict, l2: dict) -> Path:
+        figures = {p: {"untrained": {t: {"n": 10, "success": 0, "first_parsed": 0} for t in f},
+                       "trained": {t: {"n": 10, "success": s, "first_parsed": 10} for t, s in f.items()}}
+                   for p, f in (("L1", l1), ("L2", l2))}
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "report.json").write_text(json.dumps(
+            {"args": {"format": fmt, "moc": moc}, "partitions": figures, "curve": [], "seconds": {}}))
+        return tmp_path / name
+
+    a = work("lh-a", "litevlp-m", "None", {"rearrange": 6, "follow_order": 2}, {"rearrange": 4, "follow_order": 0})
+    c = work("lh-c", "d-inbc", "None", {"rearrange": 3, "follow_order": 1}, {"rearrange": 2, "follow_order": 0})
+    arms.main([f"a={a}", f"c={c}"])
+    out = capsys.readouterr().out
+    assert "| a | lh-a | litevlp-m | on |" in out and "| c | lh-c | d-inbc | off |" in out
+    assert "Closed loop, L1" in out and "Closed loop, L2" in out
+    assert "| rearrange | 60.0 (31-83, n=10) | 30.0 (11-60, n=10) | +30.0 (" in out
+    assert "| **all tasks** | 40.0 (22-61, n=20) | 20.0 (8-42, n=20) | +20.0 (" in out
+    assert "| first answers parsed | 20/20 | 20/20 | |" in out and "| untrained model | 0.0 (0-16, n=20) |" in out
+    with pytest.raises(SystemExit, match="has no report.json"):
+        arms.main([f"a={a}", f"b={tmp_path / 'missing'}"])
+    with pytest.raises(SystemExit, match="LABEL=WORK"):
+        arms.main([str(a)])

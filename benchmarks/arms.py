@@ -1,0 +1,122 @@
+"""The arms of a learning-loop comparison side by side: each one `benchmarks/learn.py` run on the same tasks and seeds.
+
+    python benchmarks/arms.py a=lh-a b=lh-b c=lh-c      # LABEL=WORK of learn.py runs, the first is the reference
+
+For issue 28's claims: (a) litevlp-m with MOC, (b) litevlp-m without MOC for the same steps, (c) d-inbc for the
+same wall-clock budget. What it prints, from each WORK/report.json and WORK/run:
+- the arms: format, MOC, the steps trained, the training clock and its seconds a step (evaluations during training
+  included);
+- per partition, per task: each arm's closed-loop success with n and its Wilson 95 % interval, the mean over the
+  tasks, the first answers that parse, and each other arm's difference from the first with Newcombe's 95 % interval
+  for a difference of two rates (the hybrid score interval built on the two Wilson intervals).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from learn import curve, trained_seconds  # noqa: E402  (benchmarks/ is not a package)
+
+from vimagen.evaluation.summary import wilson  # noqa: E402  (Wilson 95 % interval, percent)
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One learn.py run: its label, options (as report.json writes them) and final figures per partition."""
+
+    label: str
+    work: Path
+    args: dict[str, str]
+    partitions: dict[str, dict[str, dict]]  # partition -> "untrained"/"trained" -> task -> n, success, first_parsed
+    steps: int
+    seconds: float | None
+
+    @classmethod
+    def load(cls, label: str, work: Path) -> Arm:
+        report = work / "report.json"
+        if not report.exists():
+            sys.exit(f"arms: {work} has no report.json; run benchmarks/learn.py --work {work} to the end first")
+        data = json.loads(report.read_text())
+        partitions = data.get("partitions") or {"L1": {"untrained": data["untrained"], "trained": data["trained"]}}
+        rows = curve(work / "run")
+        return cls(label, work, data["args"], partitions, max((r["step"] for r in rows), default=0),
+                   trained_seconds(work / "run"))
+
+    @property
+    def moc(self) -> str:
+        moc = self.args.get("moc", "None")
+        return {"True": "on", "False": "off"}.get(moc, "on" if self.args["format"] == "litevlp-m" else "off")
+
+
+def rate(figures: dict, task: str | None = None) -> tuple[int, int]:
+    """Successes and episodes of one task, or of all tasks together."""
+    rows = [figures.get(task, {})] if task else list(figures.values())
+    return sum(r.get("success", 0) for r in rows), sum(r.get("n", 0) for r in rows)
+
+
+def newcombe(a: tuple[int, int], b: tuple[int, int]) -> tuple[float, float, float]:
+    """The difference of two rates in points (a - b) and its 95 % interval (Newcombe's method 10)."""
+    (sa, na), (sb, nb) = a, b
+    pa, pb = 100 * sa / max(na, 1), 100 * sb / max(nb, 1)
+    (la, ua), (lb, ub) = wilson(sa, na), wilson(sb, nb)
+    d = pa - pb
+    return d, d - math.hypot(pa - la, ub - pb), d + math.hypot(ua - pa, pb - lb)
+
+
+def cell(s: int, n: int) -> str:
+    lo, hi = wilson(s, n)
+    return f"{100 * s / max(n, 1):.1f} ({lo:.0f}-{hi:.0f}, n={n})"
+
+
+def arms_table(arms: list[Arm]) -> list[str]:
+    lines = ["| arm | work | format | MOC | steps | training clock (min) | s a step |", "|---|---|---|---|---|---|---|"]
+    for a in arms:
+        minutes = "" if a.seconds is None else f"{a.seconds / 60:.1f}"
+        per_step = "" if a.seconds is None or not a.steps else f"{a.seconds / a.steps:.3f}"
+        lines.append(f"| {a.label} | {a.work.name} | {a.args['format']} | {a.moc} | {a.steps} | {minutes} | "
+                     f"{per_step} |")
+    return lines + [""]
+
+
+def partition_table(arms: list[Arm], partition: str) -> list[str]:
+    ref, others = arms[0], arms[1:]
+    tasks = list(dict.fromkeys(t for a in arms for t in a.partitions.get(partition, {}).get("trained", {})))
+    trained = [a.partitions.get(partition, {}).get("trained", {}) for a in arms]
+    head = ["task", *(f"{a.label}: success % (95 % CI, n)" for a in arms),
+            *(f"{ref.label} - {o.label} (points, 95 % CI)" for o in others)]
+    lines = [f"Closed loop, {partition} (trained models; the mean row pools the tasks' episodes):", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for task in [*tasks, None]:
+        rates = [rate(t, task) for t in trained]
+        diffs = [newcombe(rates[0], r) for r in rates[1:]]
+        name = task or "**all tasks**"
+        lines.append(f"| {name} | " + " | ".join(cell(*r) for r in rates) + "".join(
+            f" | {d:+.1f} ({lo:+.0f} to {hi:+.0f})" for d, lo, hi in diffs) + " |")
+    parsed = [(sum(r.get("first_parsed", 0) for r in t.values()), rate(t)[1]) for t in trained]
+    untrained = [rate(a.partitions.get(partition, {}).get("untrained", {})) for a in arms]
+    lines.append("| first answers parsed | " + " | ".join(f"{p}/{n}" for p, n in parsed) + " |" * len(others) + " |")
+    lines.append("| untrained model | " + " | ".join(cell(*r) for r in untrained) + " |" * len(others) + " |")
+    return lines + [""]
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("arms", nargs="+", metavar="LABEL=WORK", help="learn.py work directories, the reference first")
+    args = p.parse_args(argv)
+    if bad := [a for a in args.arms if "=" not in a]:
+        sys.exit(f"arms: give each arm as LABEL=WORK (got {bad[0]!r})")
+    arms = [Arm.load(label, Path(work)) for label, work in (a.split("=", 1) for a in args.arms)]
+    lines = ["# Arms side by side", "", *arms_table(arms)]
+    for partition in dict.fromkeys(p for a in arms for p in a.partitions):
+        lines += partition_table(arms, partition)
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
