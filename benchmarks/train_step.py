@@ -3,6 +3,7 @@ collate), forward, backward and optimizer, on d-inbc and litevlp-m, at learn.py'
 step as learn.py trains today and with the decoded images cached, in the same run.
 
     python benchmarks/train_step.py [--episodes-per-task 6] [--steps 8] [--formats d-inbc,litevlp-m]
+    python benchmarks/train_step.py --formats litevlp-m --moc-ablation [--downsample-ratio 1.0]   # MOC on vs off
 
 Each format gets learn.py's data and model at a few episodes per task (`benchmarks/learn.py`'s LearnOptions:
 d-inbc on its one-step tasks, litevlp-m on the long-horizon ones, retry samples and aux-b's obj_loc, the grounding
@@ -10,7 +11,9 @@ loss, the small preset with its phrases tokenizer learned from the data, batch 8
 a plain loop over batches drawn as the Trainer draws them (random order, seeded), each part timed apart, medians
 over --steps after a warm-up step. Trainer: `litevlp_train.train`'s trainer with learn.py's options for --steps
 steps, the time from one step's end to the next (its data loading included), median. Few steps, so that the whole
-run stays within a few minutes on the 2-core machine.
+run stays within a few minutes on the 2-core machine. --moc-ablation adds the same step with MOC off (issue 28's
+arm (b)) beside each format that trains with MOC, and the ratio of the two; --downsample-ratio 1.0 gives the model
+4x the image tokens a frame (MOC drops image tokens only, so its gain grows with their share of the sequence).
 """
 
 from __future__ import annotations
@@ -33,8 +36,11 @@ PARTS = ("read", "decode", "image processing", "tokenise", "grounding", "collate
 DATA_PARTS = PARTS[:6]
 
 
-def prepare(fmt: str, episodes: int, root: Path) -> tuple[LearnOptions, list[Path], Path]:
+def prepare(fmt: str, episodes: int, root: Path, downsample_ratio: float | None = None
+            ) -> tuple[LearnOptions, list[Path], Path]:
     """learn.py's conversions and untrained model of `fmt` at `episodes` episodes per task, under `root`."""
+    from dataclasses import replace
+
     from converters.convert import ConvertOptions, convert_dataset
     from litevlp_train.tiny import PRESETS, make_model
 
@@ -45,7 +51,9 @@ def prepare(fmt: str, episodes: int, root: Path) -> tuple[LearnOptions, list[Pat
     data = [root / o.main_set, root / "aux-b"]
     convert_dataset(root / "episodes", data[0], ConvertOptions(fmt, retries=o.retry_samples or None), workers=1)
     convert_dataset(root / "episodes", data[1], ConvertOptions("aux-b"), workers=1)
-    model = make_model(root / "model", PRESETS[o.preset], data=data, seed=o.seed, tokenizer=o.tokenizer)
+    size = PRESETS[o.preset] if downsample_ratio is None else replace(PRESETS[o.preset],
+                                                                        downsample_ratio=downsample_ratio)
+    model = make_model(root / "model", size, data=data, seed=o.seed, tokenizer=o.tokenizer)
     return o, data, model
 
 
@@ -100,6 +108,8 @@ def part_times(args, steps: int) -> dict[str, list[float]]:
         lap("grounding")
         batch = collator(features)
         lap("collate")
+        lap.count("tokens", float(batch["attention_mask"].sum()) / len(rows))
+        lap.count("image tokens", float((batch["input_ids"] == encoder.context_id).sum()) / len(rows))
         loss = model(**batch).loss
         lap("forward")
         loss.backward()
@@ -122,6 +132,10 @@ class Laps:
         now = time.perf_counter()
         self.times[name].append(now - self.last)
         self.last = now
+
+    def count(self, name: str, value: float) -> None:
+        """A figure of the step that is not a time (tokens a sample), kept beside the parts."""
+        self.times[name].append(value)
 
 
 def warm(dataset):
@@ -171,7 +185,11 @@ def report(fmt: str, o: LearnOptions, n_samples: int, parts: dict[str, dict[str,
              f"MOC {'on' if o.uses_moc else 'off'}, grounding weight {o.grounding_weight})", "",
              "| part | " + " | ".join(f"{k}: ms (share)" for k in ms) + " |", "|---|" + "---|" * len(ms)]
     lines += [f"| {name} | {cells({k: m[name] for k, m in ms.items()})} |" for name in PARTS]
-    lines += [f"| **data** | {cells(data)} |", f"| **step** | {cells(totals, share=False)} |", "",
+    lines += [f"| **data** | {cells(data)} |", f"| **step** | {cells(totals, share=False)} |"]
+    lines += [f"| {name} a sample (LLM sequence) | " + " | ".join(f"{statistics.median(t[name]):.0f}"
+                                                            for t in parts.values()) + " |"
+              for name in ("tokens", "image tokens")]
+    lines += ["",
               "| Trainer step | ms (median) | steps |", "|---|---|---|"]
     lines += [f"| {name} | {median_ms(v):.1f} | {len(v)} |" for name, v in trainer.items()]
     return lines + [""]
@@ -184,6 +202,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--steps", type=int, default=8, help="Timed steps of each measurement (after a warm-up).")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's).")
     p.add_argument("--image-cache-mb", type=float, default=2048, help="The cache the \"after\" figures use.")
+    p.add_argument("--moc-ablation", action="store_true",
+                   help="Also time each MOC format's step with MOC off, and print the ratio.")
+    p.add_argument("--downsample-ratio", type=float, default=None,
+                   help="The model's pixel shuffle (1.0: 4x the image tokens; default: the preset's).")
     args = p.parse_args(argv)
     import torch
 
@@ -194,15 +216,20 @@ def main(argv: list[str] | None = None) -> None:
         for fmt in args.formats.split(","):
             root = Path(tmp) / fmt
             t0 = time.perf_counter()
-            o, data, model = prepare(fmt, args.episodes_per_task, root)
+            o, data, model = prepare(fmt, args.episodes_per_task, root, args.downsample_ratio)
             print(f"{fmt}: data and model in {time.perf_counter() - t0:.0f} s", flush=True)
             setups = {"as learn.py trains": [], f"image cache {args.image_cache_mb:g} MB":
                       ["--image_cache_mb", str(args.image_cache_mb)]}
+            if args.moc_ablation and o.uses_moc:
+                setups["MOC off"] = ["--moc", "False"]
             runs = {k: parsed(o, data, model, root / "run", args.steps + 2, v) for k, v in setups.items()}
             parts = {k: part_times(run, args.steps) for k, run in runs.items()}
             workers = parsed(o, data, model, root / "run", args.steps + 2, ["--dataloader_num_workers", "1"])
             trainer = {k: trainer_step_times(run) for k, run in [*runs.items(), ("dataloader_num_workers 1", workers)]}
             lines += report(fmt, o, len(build_rows(data, o)), parts, trainer)
+            if "MOC off" in trainer:
+                on, off = median_ms(trainer["as learn.py trains"]), median_ms(trainer["MOC off"])
+                lines += [f"MOC on / MOC off, Trainer step: {on:.1f} / {off:.1f} ms = {on / max(off, 1e-9):.2f}", ""]
             print("\n".join(lines[-20:]), flush=True)
     print("\n".join(lines))
 
