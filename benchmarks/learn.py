@@ -7,12 +7,13 @@
 Every stage is a vimagen / litevlp-train command, printed before it runs, so the loop is reproducible by hand;
 each resumes (the same command again continues where it stopped), so the script may be stopped and started again
 with the same --work. What it prints at the end:
-- per-task closed-loop success (L1, seeds from --first-seed, `vimagen eval`) of the untrained model and the trained
-  one, with n and Wilson 95 % intervals, and the share of first answers that parse;
+- per-task closed-loop success (L1, or each of --eval-partitions; seeds from --first-seed, `vimagen eval`) of the
+  untrained model and the trained one, with n and Wilson 95 % intervals, and the share of first answers that parse;
 - the learning curve: the figures logged during training (held-out answer-token and coordinate-digit accuracy,
   closed-loop success on a few episodes, the first pick's distance to the asked object and its spread);
 - the time split over the stages.
-The report is also written to WORK/report.md and WORK/report.json.
+The report is also written to WORK/report.md and WORK/report.json; `benchmarks/arms.py` prints several runs (the
+arms of a comparison) side by side.
 """
 
 from __future__ import annotations

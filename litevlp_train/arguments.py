@@ -77,7 +77,7 @@ class DataArguments:
     cache_dir: str | None = field(default=None, metadata={"help": "Where `datasets` keeps its Arrow cache."})
     image_cache_mb: float = field(default=0.0, metadata={
         "help": "Keep the processed tiles of up to this many MB of images in memory (each frame is decoded and "
-                "processed once, not at every use); 0: off."})
+                "processed once, not at every use; with --dataloader_num_workers N, N caches of this size); 0: off."})
 
     def __post_init__(self):
         if self.image_cache_mb < 0:

@@ -11,6 +11,7 @@ so a large set is never decoded at once. The collator owns padding, label maskin
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 from collections.abc import Sequence
@@ -268,22 +269,24 @@ def spread_over_tasks(rows, n: int) -> list[int]:
 
 
 class TileCache:
-    """Processed image tiles kept by their PNG bytes, up to `megabytes` (then images not yet kept are processed
-    each time): the sets of a run show the same frames again and again (each epoch; a retry sample, obj_loc and
-    D-inBC the same observation), and decoding and processing them was most of a step's data work
-    (benchmarks/train_step.py)."""
+    """Processed image tiles kept by a digest of their PNG bytes, up to `megabytes` counted with the keys (then
+    images not yet kept are processed each time): the sets of a run show the same frames again and again (each
+    epoch; a retry sample, obj_loc and D-inBC the same observation), and decoding and processing them was most of a
+    step's data work (benchmarks/train_step.py). Each dataloader worker holds a cache of its own."""
+
+    KEY_BYTES = 16  # a BLAKE2b digest: the key holds no copy of the PNG
 
     def __init__(self, megabytes: float):
         self.room = int(megabytes * 2**20)
         self.tiles: dict[bytes, torch.Tensor] = {}
 
     def __call__(self, encoder: ChatEncoder, cell: dict) -> torch.Tensor:
-        data = cell["bytes"]
-        if (tiles := self.tiles.get(data)) is None:
+        key = hashlib.blake2b(cell["bytes"], digest_size=self.KEY_BYTES).digest()
+        if (tiles := self.tiles.get(key)) is None:
             tiles = encoder.tiles(decode_images([cell]))[0]
-            if tiles.nbytes <= self.room:
-                self.tiles[data] = tiles
-                self.room -= tiles.nbytes
+            if tiles.nbytes + self.KEY_BYTES <= self.room:
+                self.tiles[key] = tiles
+                self.room -= tiles.nbytes + self.KEY_BYTES
         return tiles
 
 

@@ -338,7 +338,7 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
 
 
 def test_the_image_cache_gives_the_samples_the_uncached_path_gives(learn_loop):
-    """--image_cache_mb: each image's tiles processed once, kept by its PNG bytes, and the samples (ids, answer
+    """--image_cache_mb: each image's tiles processed once, kept by a digest of its PNG bytes, and the samples (ids, answer
     mask, tiles, grounding targets) exactly those of the uncached path; past its room images are not kept."""
     from litevlp_train.data import ConversationDataset, load_sets
     from litevlp_train.grounding import BoxIndex
@@ -355,6 +355,9 @@ def test_the_image_cache_gives_the_samples_the_uncached_path_gives(learn_loop):
             assert len(a.images) == len(b.images) and all(torch.equal(x, y) for x, y in zip(a.images, b.images))
     frames = {c["bytes"] for c in rows["images"] for c in c}
     assert len(cached.tile_cache.tiles) == len(frames) < sum(len(r) for r in rows["image_roles"])
+    kept = cached.tile_cache.tiles.values()  # keyed by 16-byte digests, counted against the room with the tiles
+    assert {len(k) for k in cached.tile_cache.tiles} == {16}
+    assert cached.tile_cache.room == 64 * 2**20 - sum(t.nbytes + 16 for t in kept)
     tight = ConversationDataset(rows, encoder, index, 1.5 * plain[0].images[0].nbytes / 2**20)
     tight[0], tight[1]
     assert len(tight.tile_cache.tiles) == 1
