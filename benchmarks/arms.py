@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from learn import curve, trained_seconds  # noqa: E402  (benchmarks/ is not a package)
+from learn import TASK_GROUPS, curve, trained_seconds  # noqa: E402  (benchmarks/ is not a package)
 
 from vimagen.evaluation.summary import wilson  # noqa: E402  (Wilson 95 % interval, percent)
 
@@ -86,7 +86,9 @@ def arms_table(arms: list[Arm]) -> list[str]:
 
 def partition_table(arms: list[Arm], partition: str) -> list[str]:
     ref, others = arms[0], arms[1:]
-    tasks = list(dict.fromkeys(t for a in arms for t in a.partitions.get(partition, {}).get("trained", {})))
+    named = [t for a in arms for t in TASK_GROUPS.get(a.args.get("tasks", ""), a.args.get("tasks", "").split(","))]
+    found = [t for a in arms for t in a.partitions.get(partition, {}).get("trained", {})]
+    tasks = [t for t in dict.fromkeys(named + found) if t in found]  # in the order the runs were asked for
     trained = [a.partitions.get(partition, {}).get("trained", {}) for a in arms]
     head = ["task", *(f"{a.label}: success % (95 % CI, n)" for a in arms),
             *(f"{ref.label} - {o.label} (points, 95 % CI)" for o in others)]

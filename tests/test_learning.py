@@ -431,7 +431,8 @@ def test_arms_prints_the_arms_side_by_side_with_the_difference_and_its_interval(
                    for p, f in (("L1", l1), ("L2", l2))}
         (tmp_path / name).mkdir()
         (tmp_path / name / "report.json").write_text(json.dumps(
-            {"args": {"format": fmt, "moc": moc}, "partitions": figures, "curve": [], "seconds": {}}))
+            {"args": {"format": fmt, "moc": moc, "tasks": "follow_order,rearrange"}, "partitions": figures,
+             "curve": [], "seconds": {}}))
         return tmp_path / name
 
     a = work("lh-a", "litevlp-m", "None", {"rearrange": 6, "follow_order": 2}, {"rearrange": 4, "follow_order": 0})
@@ -440,6 +441,7 @@ def test_arms_prints_the_arms_side_by_side_with_the_difference_and_its_interval(
     out = capsys.readouterr().out
     assert "| a | lh-a | litevlp-m | on |" in out and "| c | lh-c | d-inbc | off |" in out
     assert "Closed loop, L1" in out and "Closed loop, L2" in out
+    assert out.index("| follow_order |") < out.index("| rearrange |")  # the order the runs asked for
     assert "| rearrange | 60.0 (31-83, n=10) | 30.0 (11-60, n=10) | +30.0 (" in out
     assert "| **all tasks** | 40.0 (22-61, n=20) | 20.0 (8-42, n=20) | +20.0 (" in out
     assert "| first answers parsed | 20/20 | 20/20 | |" in out and "| untrained model | 0.0 (0-16, n=20) |" in out
