@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from learn import TASK_GROUPS, curve, trained_seconds  # noqa: E402  (benchmarks/ is not a package)
+from learn import LearnOptions, curve, trained_seconds  # noqa: E402  (benchmarks/ is not a package)
 
 from vimagen.evaluation.summary import wilson  # noqa: E402  (Wilson 95 % interval, percent)
 
@@ -49,9 +49,15 @@ class Arm:
                    trained_seconds(work / "run"))
 
     @property
+    def options(self) -> LearnOptions:
+        """The run's format, tasks and MOC as learn.py read them (report.json writes each option as text)."""
+        moc = {"True": True, "False": False}.get(self.args.get("moc", "None"))
+        tasks = self.args.get("tasks", "")
+        return LearnOptions(format=self.args["format"], tasks=tasks, moc=moc)
+
+    @property
     def moc(self) -> str:
-        moc = self.args.get("moc", "None")
-        return {"True": "on", "False": "off"}.get(moc, "on" if self.args["format"] == "litevlp-m" else "off")
+        return "on" if self.options.uses_moc else "off"
 
 
 def rate(figures: dict, task: str | None = None) -> tuple[int, int]:
@@ -86,7 +92,7 @@ def arms_table(arms: list[Arm]) -> list[str]:
 
 def partition_table(arms: list[Arm], partition: str) -> list[str]:
     ref, others = arms[0], arms[1:]
-    named = [t for a in arms for t in TASK_GROUPS.get(a.args.get("tasks", ""), a.args.get("tasks", "").split(","))]
+    named = [t for a in arms for t in a.options.task_names]
     found = [t for a in arms for t in a.partitions.get(partition, {}).get("trained", {})]
     tasks = [t for t in dict.fromkeys(named + found) if t in found]  # in the order the runs were asked for
     trained = [a.partitions.get(partition, {}).get("trained", {}) for a in arms]

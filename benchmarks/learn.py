@@ -186,7 +186,8 @@ class LearnOptions:
             sys.exit(f"learn: --retry-misses must be >= 1 (got {self.retry_misses})")
         if not self.task_names:
             sys.exit("learn: --tasks names no task")
-        if bad := [p for p in self.partitions if p not in PARTITIONS[1:]] or not self.partitions:
+        bad = [p for p in self.partitions if p not in PARTITIONS[1:]]
+        if bad or not self.partitions:
             sys.exit(f"learn: --eval-partitions must be a comma list of {', '.join(PARTITIONS[1:])} (got "
                      f"{self.eval_partitions!r}{': ' + ', '.join(bad) if bad else ''})")
         return replace(self, sets=sets)
@@ -317,7 +318,12 @@ def success_table(o: LearnOptions, partition: str, before: dict, after: dict) ->
     return lines + [""]
 
 
-def report(o: LearnOptions, stages: Stages, work: Path) -> str:
+def final_figures(o: LearnOptions, work: Path) -> dict[str, dict[str, dict]]:
+    """Per partition, the untrained and the trained model's figures (eval_figures of their eval_dir)."""
+    return {p: {w: eval_figures(eval_dir(work, w, p)) for w in ("untrained", "trained")} for p in o.partitions}
+
+
+def report(o: LearnOptions, stages: Stages, work: Path, figures: dict[str, dict[str, dict]]) -> str:
     layout = "" if o.format == "d-inbc" and not o.uses_moc else f"{o.format}, MOC {'on' if o.uses_moc else 'off'}, "
     misses = f" (1-{o.retry_misses} misses)" if o.retry_misses > 1 else ""
     lines = [f"# Learning loop ({layout}{o.preset}, {o.episodes_per_task} episodes per task, sets {o.sets}"
@@ -328,8 +334,7 @@ def report(o: LearnOptions, stages: Stages, work: Path) -> str:
     if o.tasks in TASK_GROUPS:
         lines += [f"Tasks: {o.tasks} = {', '.join(o.task_names)}.", ""]
     for partition in o.partitions:
-        lines += success_table(o, partition, eval_figures(eval_dir(work, "untrained", partition)),
-                               eval_figures(eval_dir(work, "trained", partition)))
+        lines += success_table(o, partition, figures[partition]["untrained"], figures[partition]["trained"])
     lines += ["Learning curve (logged during training; held-out teacher-forced figures, and closed-loop figures on "
               f"{o.loop_episodes} episodes per task of seeds {o.first_seed + 10_000}..):", "",
               "| step | train loss | held-out loss | token acc | coord-digit loss | coord-digit acc | success | "
@@ -447,14 +452,13 @@ def train(stages: Stages, o: LearnOptions, work: Path, data: list[Path], model: 
 
 def write_report(o: LearnOptions, stages: Stages, work: Path, run: Path) -> str:
     """WORK/report.md and WORK/report.json; returns the report's text."""
-    text = report(o, stages, work)
+    figures = final_figures(o, work)
+    text = report(o, stages, work, figures)
+    l1 = figures.get("L1") or {w: eval_figures(eval_dir(work, w, "L1")) for w in ("untrained", "trained")}
     (work / "report.md").write_text(text)
     (work / "report.json").write_text(json.dumps({"args": {k: str(v) for k, v in asdict(o).items()},
-                                                  "untrained": eval_figures(work / "eval-untrained"),
-                                                  "trained": eval_figures(work / "eval-trained"),
-                                                  "partitions": {p: {w: eval_figures(eval_dir(work, w, p))
-                                                                     for w in ("untrained", "trained")}
-                                                                 for p in o.partitions},
+                                                  **l1,
+                                                  "partitions": figures,
                                                   "curve": curve(run), "seconds": stages.times}, indent=2))
     return text
 

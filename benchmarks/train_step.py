@@ -108,8 +108,6 @@ def part_times(args, steps: int) -> dict[str, list[float]]:
         lap("grounding")
         batch = collator(features)
         lap("collate")
-        lap.count("tokens", float(batch["attention_mask"].sum()) / len(rows))
-        lap.count("image tokens", float((batch["input_ids"] == encoder.context_id).sum()) / len(rows))
         loss = model(**batch).loss
         lap("forward")
         loss.backward()
@@ -118,6 +116,8 @@ def part_times(args, steps: int) -> dict[str, list[float]]:
         optimizer.step()
         optimizer.zero_grad(set_to_none=True)
         lap("optimizer")
+        lap.count("tokens", float(batch["attention_mask"].sum()) / len(rows))  # after the step: in no part's time
+        lap.count("image tokens", float((batch["input_ids"] == encoder.context_id).sum()) / len(rows))
     times["tokenise"] = [max(e - i, 0.0) for e, i in zip(times.pop("encode"), times["image processing"])]
     return times
 

@@ -331,7 +331,8 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
     for argv, message in ((["--format", "litevlp-m", "--sets", "d-inbc,obj_loc"], "--sets must hold litevlp-m"),
                           (["--format", "litevlp-m", "--mix"], "does not go with --format litevlp-m"),
                           (["--retry-misses", "0"], "--retry-misses must be >= 1"),
-                          (["--eval-partitions", "L1,L5"], "--eval-partitions must be a comma list of L1, L2")):
+                          (["--eval-partitions", "L1,L5"], "--eval-partitions must be a comma list of L1, L2"),
+                          (["--eval-partitions", ","], "--eval-partitions must be a comma list of L1, L2")):
         with pytest.raises(SystemExit, match=message):
             learn.main(["--work", str(tmp_path / "refused"), *argv], runner=lambda argv, log: ran.append(argv) or 0)
     assert not (tmp_path / "refused").exists() and len(ran) == 11  # those of the first run only
