@@ -81,11 +81,14 @@ def cell(s: int, n: int) -> str:
 
 
 def arms_table(arms: list[Arm]) -> list[str]:
-    lines = ["| arm | work | format | MOC | steps | training clock (min) | s a step |", "|---|---|---|---|---|---|---|"]
+    lines = ["| arm | work | format | MOC | start | steps | training clock (min) | s a step |",
+             "|---|---|---|---|---|---|---|---|"]
     for a in arms:
         minutes = "" if a.seconds is None else f"{a.seconds / 60:.1f}"
         per_step = "" if a.seconds is None or not a.steps else f"{a.seconds / a.steps:.3f}"
-        lines.append(f"| {a.label} | {a.work.name} | {a.args['format']} | {a.moc} | {a.steps} | {minutes} | "
+        start = a.args.get("init_from", "None")
+        start = f"random {a.args.get('preset', '')}".strip() if start == "None" else start
+        lines.append(f"| {a.label} | {a.work.name} | {a.args['format']} | {a.moc} | {start} | {a.steps} | {minutes} | "
                      f"{per_step} |")
     return lines + [""]
 

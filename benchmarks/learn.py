@@ -49,6 +49,7 @@ TASK_GROUPS = {
                      "pick_in_order_then_restore", "sweep_without_exceeding"),
 }
 AUX_B_SETS = ("obj_loc", "obj_det", "act_pred", "fut_pred")
+MODEL_SIZE_OPTIONS = ("hidden", "layers", "heads", "image_size", "downsample_ratio")  # make-model's, by LearnOptions field
 HELD_OUT_SEED = 100_000  # train-partition seeds far from the training blocks (0 ...)
 
 
@@ -83,6 +84,10 @@ class LearnOptions:
     """Retry samples with 1 .. this many misses in the history (`vimagen convert --retry-misses`)."""
     moc: bool | None = None
     """Multi-observation compression (default: on for litevlp-m, off for d-inbc's one image)."""
+    init_from: Path | None = None
+    """Start from this trained checkpoint (another run's WORK/run: its weights and tokenizer) instead of a random
+    model of --preset; the start is evaluated where the untrained model is (WORK/eval-untrained), asked in this
+    run's format. A backbone, as LiteVLP starts from InternVL: the size options do not go with it."""
     preset: str = "small"
     """make-model preset (tiny, small, base, large)."""
     tokenizer: str = field(default="phrases", metadata={"choices": TOKENIZER_STYLES})
@@ -186,6 +191,17 @@ class LearnOptions:
             sys.exit(f"learn: --retry-misses must be >= 1 (got {self.retry_misses})")
         if not self.task_names:
             sys.exit("learn: --tasks names no task")
+        if self.init_from is not None:
+            sizes = [f"--{k.replace('_', '-')}" for k in MODEL_SIZE_OPTIONS if getattr(self, k) is not None]
+            if sizes:
+                sys.exit(f"learn: {', '.join(sizes)} do not go with --init-from: the checkpoint has its own size")
+            start, work = self.init_from.resolve(), self.work.resolve()
+            if start == work or work in start.parents:
+                sys.exit(f"learn: --init-from {self.init_from} lies inside --work {self.work}, which this run writes; "
+                         "give another run's checkpoint")
+            if not (self.init_from / "config.json").is_file():
+                sys.exit(f"learn: --init-from {self.init_from} is not a checkpoint (no config.json); give a trained "
+                         "run's directory, e.g. another learn.py --work's run")
         bad = [p for p in self.partitions if p not in PARTITIONS[1:]]
         if bad or not self.partitions:
             sys.exit(f"learn: --eval-partitions must be a comma list of {', '.join(PARTITIONS[1:])} (got "
@@ -298,7 +314,8 @@ def success_table(o: LearnOptions, partition: str, before: dict, after: dict) ->
     first answers that parse, and the mean over the tasks."""
     lines = [f"Closed loop: {partition}, {o.eval_episodes} episodes per task, seeds {o.first_seed}.. "
              "(success %, Wilson 95 % interval; first answers that parse).", "",
-             "| task | untrained | trained | 95 % CI | first answers parsed |", "|---|---|---|---|---|"]
+             f"| task | {'start' if o.init_from else 'untrained'} | trained | 95 % CI | first answers parsed |",
+             "|---|---|---|---|---|"]
     tot = {"n": 0, "success": 0, "first_parsed": 0}
     rates = []
     for task in o.task_names:
@@ -326,7 +343,8 @@ def final_figures(o: LearnOptions, work: Path) -> dict[str, dict[str, dict]]:
 def report(o: LearnOptions, stages: Stages, work: Path, figures: dict[str, dict[str, dict]]) -> str:
     layout = "" if o.format == "d-inbc" and not o.uses_moc else f"{o.format}, MOC {'on' if o.uses_moc else 'off'}, "
     misses = f" (1-{o.retry_misses} misses)" if o.retry_misses > 1 else ""
-    lines = [f"# Learning loop ({layout}{o.preset}, {o.episodes_per_task} episodes per task, sets {o.sets}"
+    start = o.preset if o.init_from is None else f"from {o.init_from}"
+    lines = [f"# Learning loop ({layout}{start}, {o.episodes_per_task} episodes per task, sets {o.sets}"
              f"{' (1:1 mix)' if o.mix else ''}{', retry samples' + misses if o.retry_samples else ''}"
              f"{', grouped by length' if o.group_by_length else ''}, "
              f"batch {o.batch}, lr {o.lr}, grounding weight {o.grounding_weight}, seed {o.seed}, "
@@ -391,11 +409,13 @@ def convert(stages: Stages, o: LearnOptions, work: Path) -> list[Path]:
 
 
 def make_model(stages: Stages, o: LearnOptions, work: Path, data: list[Path]) -> Path:
-    """The untrained model (its tokenizer learned from the data), unless it exists."""
+    """The model training starts from: --init-from's checkpoint, or the untrained model (its tokenizer learned from
+    the data), made unless it exists."""
+    if o.init_from is not None:
+        return o.init_from.resolve()
     model = work / "model"
     if not (model / "config.json").exists():
-        size = [f"--{k.replace('_', '-')}={v}" for k in ("hidden", "layers", "heads", "image_size", "downsample_ratio")
-                if (v := getattr(o, k)) is not None]
+        size = [f"--{k.replace('_', '-')}={v}" for k in MODEL_SIZE_OPTIONS if (v := getattr(o, k)) is not None]
         vocab = [a for d in data for a in ("--vocab-from", str(d))]
         stages.run("make-model", ["litevlp-train", "make-model", str(model), "--preset", o.preset, *size, *vocab,
                                   "--tokenizer", o.tokenizer, "--seed", str(o.seed)])
@@ -412,6 +432,8 @@ def evaluate(stages: Stages, o: LearnOptions, which: str, checkpoint: Path, work
 
 def evaluate_on(stages: Stages, o: LearnOptions, name: str, checkpoint: Path, partition: str, out: Path) -> None:
     fmt = [] if o.format == "d-inbc" else ["--format", o.format]
+    if o.init_from is not None and checkpoint == o.init_from.resolve():
+        fmt += ["--force-format"]  # the start may have learned another format; it is asked in this run's
     stages.run(name, ["vimagen", "eval", "--policy", f"litevlp:{checkpoint}", "--partitions", partition, "--tasks",
                       o.task_list, *fmt, "--episodes", str(o.eval_episodes), "--first-seed", str(o.first_seed),
                       "--max-tokens", str(o.max_tokens), "--workers", "1" if o.device == "cuda" else str(o.workers),

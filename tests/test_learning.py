@@ -338,6 +338,35 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
     assert not (tmp_path / "refused").exists() and len(ran) == 11  # those of the first run only
 
 
+def test_learn_benchmark_init_from_fine_tunes_another_run_s_checkpoint(learn_loop, tmp_path):
+    """--init-from: no model is made; the start (a d-inbc run) is evaluated in this run's format (litevlp-m, with
+    --force-format) where the untrained model would be, then trained on; the report names the start. A size option,
+    a directory that is no checkpoint, and a start inside --work are refused before anything runs."""
+    learn, first, _ = learn_loop
+    start, work = first / "run", tmp_path / "warm"
+    learn.main(["--work", str(work), *TINY_LOOP, "--max-steps", "2", "--format", "litevlp-m", "--init-from",
+                str(start)], runner=in_process)
+    assert not commands(work, "litevlp-train make-model") and not (work / "model").exists()
+    (train,) = commands(work, "litevlp-train train")
+    assert f"--model {start.resolve()} " in train and "--moc " in train
+    evals = commands(work, "vimagen eval")
+    assert [("--force-format" in e, f"litevlp:{start.resolve()} " in e) for e in evals] == [(True, True),
+                                                                                          (False, False)]
+    assert json.loads((work / "eval-untrained" / "eval.json").read_text())["config"]["format"] == "litevlp-m"
+    assert json.loads((work / "run" / "config.json").read_text())["vimagen_trained_on"]["format"] == "litevlp-m"
+    report = (work / "report.md").read_text()
+    assert report.startswith(f"# Learning loop (litevlp-m, MOC on, from {start}, 2 episodes")
+    assert "| task | start | trained |" in report
+    assert json.loads((work / "report.json").read_text())["args"]["init_from"] == str(start)
+    ran: list[list[str]] = []
+    for argv, message in ((["--init-from", str(start), "--hidden", "64"], "--hidden do not go with --init-from"),
+                          (["--init-from", str(tmp_path)], "is not a checkpoint"),
+                          (["--init-from", str(tmp_path / "refused" / "run")], "lies inside --work")):
+        with pytest.raises(SystemExit, match=message):
+            learn.main(["--work", str(tmp_path / "refused"), *argv], runner=lambda argv, log: ran.append(argv) or 0)
+    assert not ran and not (tmp_path / "refused").exists()
+
+
 def test_the_image_cache_gives_the_samples_the_uncached_path_gives(learn_loop):
     """--image_cache_mb: each image's tiles processed once, kept by a digest of its PNG bytes, and the samples (ids, answer
     mask, tiles, grounding targets) exactly those of the uncached path; past its room images are not kept."""
