@@ -112,7 +112,9 @@ def partition_table(arms: list[Arm], partition: str) -> list[str]:
     parsed = [(sum(r.get("first_parsed", 0) for r in t.values()), rate(t)[1]) for t in trained]
     untrained = [rate(a.partitions.get(partition, {}).get("untrained", {})) for a in arms]
     lines.append("| first answers parsed | " + " | ".join(f"{p}/{n}" for p, n in parsed) + " |" * len(others) + " |")
-    lines.append("| untrained model | " + " | ".join(cell(*r) for r in untrained) + " |" * len(others) + " |")
+    start = "untrained model" if all(a.args.get("init_from", "None") == "None" for a in arms) else \
+        "start (untrained or --init-from)"
+    lines.append(f"| {start} | " + " | ".join(cell(*r) for r in untrained) + " |" * len(others) + " |")
     return lines + [""]
 
 

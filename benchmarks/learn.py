@@ -2,6 +2,8 @@
 
     python benchmarks/learn.py                      # the CPU default (see LearnOptions below); resumable
     python benchmarks/learn.py --format litevlp-m --tasks long-horizon   # goal and history images, MOC on
+    python benchmarks/learn.py --work lh --format litevlp-m --tasks long-horizon --init-from learn-work/run
+                                                    # the same, fine-tuning the one-step policy (a backbone)
     python benchmarks/learn.py --device cuda --preset base --episodes-per-task 4000 --train-minutes 60
 
 Every stage is a vimagen / litevlp-train command, printed before it runs, so the loop is reproducible by hand;
