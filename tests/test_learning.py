@@ -338,7 +338,7 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
     assert not (tmp_path / "refused").exists() and len(ran) == 11  # those of the first run only
 
 
-def test_learn_benchmark_init_from_fine_tunes_another_run_s_checkpoint(learn_loop, tmp_path):
+def test_learn_benchmark_init_from_fine_tunes_another_run_s_checkpoint(learn_loop, tmp_path, capsys):
     """--init-from: no model is made; the start (a d-inbc run) is evaluated in this run's format (litevlp-m, with
     --force-format) where the untrained model would be, then trained on; the report names the start. A size option,
     a directory that is no checkpoint, and a start inside --work are refused before anything runs."""
@@ -358,6 +358,11 @@ def test_learn_benchmark_init_from_fine_tunes_another_run_s_checkpoint(learn_loo
     assert report.startswith(f"# Learning loop (litevlp-m, MOC on, from {start}, 2 episodes")
     assert "| task | start | trained |" in report
     assert json.loads((work / "report.json").read_text())["args"]["init_from"] == str(start)
+    import arms  # benchmarks/, on the path since learn_loop
+
+    arms.main([f"w={work}"])
+    out = capsys.readouterr().out
+    assert f"| w | warm | litevlp-m | on | {start} | 2 |" in out and "| start (untrained or --init-from) |" in out
     ran: list[list[str]] = []
     for argv, message in ((["--init-from", str(start), "--hidden", "64"], "--hidden do not go with --init-from"),
                           (["--init-from", str(tmp_path)], "is not a checkpoint"),
