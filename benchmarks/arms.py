@@ -50,10 +50,12 @@ class Arm:
 
     @property
     def options(self) -> LearnOptions:
-        """The run's format, tasks and MOC as learn.py read them (report.json writes each option as text)."""
+        """The run's format, tasks, MOC and start as learn.py read them (report.json writes each option as text,
+        None as "None")."""
         moc = {"True": True, "False": False}.get(self.args.get("moc", "None"))
-        tasks = self.args.get("tasks", "")
-        return LearnOptions(format=self.args["format"], tasks=tasks, moc=moc)
+        start = self.args.get("init_from", "None")
+        return LearnOptions(format=self.args["format"], tasks=self.args.get("tasks", ""), moc=moc,
+                            init_from=None if start == "None" else Path(start))
 
     @property
     def moc(self) -> str:
@@ -86,8 +88,7 @@ def arms_table(arms: list[Arm]) -> list[str]:
     for a in arms:
         minutes = "" if a.seconds is None else f"{a.seconds / 60:.1f}"
         per_step = "" if a.seconds is None or not a.steps else f"{a.seconds / a.steps:.3f}"
-        start = a.args.get("init_from", "None")
-        start = f"random {a.args.get('preset', '')}".strip() if start == "None" else start
+        start = a.options.init_from or f"random {a.args.get('preset', '')}".strip()
         lines.append(f"| {a.label} | {a.work.name} | {a.args['format']} | {a.moc} | {start} | {a.steps} | {minutes} | "
                      f"{per_step} |")
     return lines + [""]
@@ -112,8 +113,7 @@ def partition_table(arms: list[Arm], partition: str) -> list[str]:
     parsed = [(sum(r.get("first_parsed", 0) for r in t.values()), rate(t)[1]) for t in trained]
     untrained = [rate(a.partitions.get(partition, {}).get("untrained", {})) for a in arms]
     lines.append("| first answers parsed | " + " | ".join(f"{p}/{n}" for p, n in parsed) + " |" * len(others) + " |")
-    start = "untrained model" if all(a.args.get("init_from", "None") == "None" for a in arms) else \
-        "start (untrained or --init-from)"
+    start = "start (untrained or --init-from)" if any(a.options.init_from for a in arms) else "untrained model"
     lines.append(f"| {start} | " + " | ".join(cell(*r) for r in untrained) + " |" * len(others) + " |")
     return lines + [""]
 
