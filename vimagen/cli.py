@@ -346,11 +346,13 @@ app.command("export")(one_line_errors()(_export))
 # Closed-loop evaluation commands live with the evaluation package.
 from vimagen.evaluation.cli import compare_command as _compare  # noqa: E402
 from vimagen.evaluation.cli import eval_command as _eval  # noqa: E402
+from vimagen.evaluation.cli import first_actions_command as _first_actions  # noqa: E402
 from vimagen.evaluation.cli import sweep_command as _sweep  # noqa: E402
 
 app.command("eval")(one_line_errors(resumable=True)(_eval))
 app.command("sweep")(one_line_errors(resumable=True)(_sweep))
 app.command("compare-sweeps")(one_line_errors()(_compare))
+app.command("first-actions")(one_line_errors()(_first_actions))
 
 from vimagen.report.cli import report_command as _report  # noqa: E402
 

@@ -1,6 +1,7 @@
 """The `vimagen eval` and `vimagen sweep` commands (registered on the `vimagen` app in vimagen/cli.py)."""
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Annotated
@@ -379,3 +380,51 @@ def compare_command(
         _fail(str(err))
     console.print(table, highlight=False, soft_wrap=True)
     console.print(f"wrote {', '.join(str(p) for p in paths)}", highlight=False, soft_wrap=True)
+
+
+def first_actions_command(
+    evaluations: list[Path] = typer.Argument(..., help="Finished evaluation directories (`vimagen eval --out`)."),
+    out: Path = typer.Option(None, "--out", help="Also write the tables to this Markdown file (new, or one this "
+                                                 "command wrote)."),
+) -> None:
+    """Where each episode's first action went, against the oracle's in the same scene: picked on and named as the
+    oracle's first object, one it moves later, one it leaves in place, or none (vimagen/evaluation/first_action.py)."""
+    from vimagen.cliutil import UsageError, check_apart, check_out_path, console
+    from vimagen.evaluation.first_action import MARK, by_task, first_actions, markdown, read_rows
+    from vimagen.evaluation.run import EvalError
+    from vimagen.sim.world import World
+    from vimagen.writers import write_text_atomic
+
+    mark = f"{MARK} {json.dumps([str(d.resolve()) for d in evaluations])} -->"
+    if out is not None:
+        try:
+            check_out_path(out, directory=False)
+            check_apart(out, evaluations)
+        except UsageError as err:
+            _fail(str(err))
+        _check_first_actions_out(out, mark)
+    try:
+        rows = [(d, read_rows(d)) for d in evaluations]
+    except EvalError as err:
+        _fail(str(err))
+    world, oracles = World(), {}
+    text = "\n".join(markdown(by_task(first_actions(r, world, oracles)), str(d)) for d, r in rows)
+    console.print(text, highlight=False, soft_wrap=True, markup=False)
+    if out is not None:
+        write_text_atomic(out, mark + "\n\n" + text)
+        console.print(f"wrote {out}", highlight=False, soft_wrap=True)
+
+
+
+def _check_first_actions_out(out: Path, mark: str) -> None:
+    """--out may be new, or a file this command wrote from the same evaluations; anything else is refused."""
+    from vimagen.evaluation.first_action import MARK
+
+    if not out.exists():
+        return
+    first = out.read_text(errors="replace").split("\n", 1)[0]
+    if not first.startswith(MARK):
+        _fail(f"{out} exists and was not written by `vimagen first-actions`; choose another --out")
+    if first != mark:
+        made = first[len(MARK):].removesuffix("-->").strip()
+        _fail(f"{out} holds the first actions of other evaluations ({made}); choose another --out or delete it")
