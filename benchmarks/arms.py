@@ -8,7 +8,8 @@ same wall-clock budget. What it prints, from each WORK/report.json and WORK/run:
   included);
 - per partition, per task: each arm's closed-loop success with n and its Wilson 95 % interval, the mean over the
   tasks, the first answers that parse, and each other arm's difference from the first with Newcombe's 95 % interval
-  for a difference of two rates (the hybrid score interval built on the two Wilson intervals).
+  for a difference of two rates (the hybrid score interval built on the two Wilson intervals);
+- with --first-actions, where each arm's first actions went on L1 (vimagen/evaluation/first_action.py).
 """
 
 from __future__ import annotations
@@ -118,9 +119,34 @@ def partition_table(arms: list[Arm], partition: str) -> list[str]:
     return lines + [""]
 
 
+def first_action_table(arms: list[Arm]) -> list[str]:
+    """Where each arm's first actions went on L1 (`vimagen first-actions` of WORK/eval-trained): counts of the
+    picks, then of the names, as the oracle's first object / one it moves later / one it leaves / none."""
+    from vimagen.evaluation.first_action import CLASSES, NEAR_M, by_task, first_actions, read_rows
+    from vimagen.sim.world import World
+
+    world, oracles = World(), {}
+    tables = [{t.task: t for t in by_task(first_actions(read_rows(a.work / "eval-trained"), world, oracles))}
+              for a in arms]
+    head = ["task", *(f"{a.label}: {what}" for a in arms for what in ("picked on", "named"))]
+    lines = [f"First actions, L1 (trained models; each cell: {' / '.join(CLASSES)} of n; on: within "
+             f"{NEAR_M * 100:.0f} cm of the object's centre; pushes not counted; `vimagen first-actions`):", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for task in dict.fromkeys(t for table in tables for t in table):
+        cells = []
+        for table in tables:
+            t = table.get(task)
+            for counts in ((t.picked, t.named) if t else ({}, {})):
+                cells.append(" / ".join(str(counts.get(c, 0)) for c in CLASSES) + (f" of {t.episodes}" if t else ""))
+        lines.append(f"| {'**all**' if task == 'all' else task} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("arms", nargs="+", metavar="LABEL=WORK", help="learn.py work directories, the reference first")
+    p.add_argument("--first-actions", action="store_true",
+                   help="add where each arm's first actions went on L1 (plays the oracle again on every seed)")
     args = p.parse_args(argv)
     if bad := [a for a in args.arms if "=" not in a]:
         sys.exit(f"arms: give each arm as LABEL=WORK (got {bad[0]!r})")
@@ -128,6 +154,8 @@ def main(argv: list[str] | None = None) -> None:
     lines = ["# Arms side by side", "", *arms_table(arms)]
     for partition in dict.fromkeys(p for a in arms for p in a.partitions):
         lines += partition_table(arms, partition)
+    if args.first_actions:
+        lines += first_action_table(arms)
     print("\n".join(lines))
 
 

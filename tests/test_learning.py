@@ -3,6 +3,7 @@
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -480,6 +481,18 @@ def test_arms_prints_the_arms_side_by_side_with_the_difference_and_its_interval(
     assert "| rearrange | 60.0 (31-83, n=10) | 30.0 (11-60, n=10) | +30.0 (" in out
     assert "| **all tasks** | 40.0 (22-61, n=20) | 20.0 (8-42, n=20) | +20.0 (" in out
     assert "| first answers parsed | 20/20 | 20/20 | |" in out and "| untrained model | 0.0 (0-16, n=20) |" in out
+    # --first-actions: where each arm's first actions went on L1, from WORK/eval-trained (here the oracle's own)
+    from vimagen.cli import app as vimagen_app
+
+    done = CliRunner().invoke(vimagen_app, ["eval", "--policy", "oracle", "--partitions", "L1", "--tasks",
+                                            "follow_order,rearrange", "--episodes", "1", "--workers", "1",
+                                            "--out", str(a / "eval-trained")])
+    assert done.exit_code == 0, done.output
+    shutil.copytree(a / "eval-trained", c / "eval-trained")
+    arms.main([f"a={a}", f"c={c}", "--first-actions"])
+    out = capsys.readouterr().out
+    assert "First actions, L1" in out and "| rearrange | " + " | ".join(["1 / 0 / 0 / 0 of 1"] * 4) + " |" in out
+    assert "| **all** | " + " | ".join(["2 / 0 / 0 / 0 of 2"] * 4) + " |" in out
     with pytest.raises(SystemExit, match="has no report.json"):
         arms.main([f"a={a}", f"b={tmp_path / 'missing'}"])
     with pytest.raises(SystemExit, match="LABEL=WORK"):
