@@ -231,12 +231,21 @@ class TimeBudget(TrainerCallback, ExportableState):
     """Stop once `minutes` of training have passed (the run's final model is still written).
 
     The time spent is kept in each checkpoint's trainer_state.json (`stateful_callbacks`), so a run that is stopped
-    and resumed trains for the budget it was given in all, not for a fresh budget after every resume."""
+    and resumed trains for the budget it was given in all, not for a fresh budget after every resume.
+
+    A budget that ends before --max_steps also cuts the learning-rate schedule short (the cosine has not decayed), so
+    once PROJECT_AFTER of the budget has passed the step rate so far is projected to the budget's end, and a line says
+    so when it falls short; the line at the stop says how much of the schedule ran."""
+
+    PROJECT_AFTER = 0.05  # share of the budget (left at the start) after which the step rate is projected, once
+    MIN_STEPS = 10  # steps of this process before a projection
 
     def __init__(self, minutes: float, spent: float = 0.0):
         self.seconds = minutes * 60
         self.spent = spent  # seconds of training before this process began (read from the resumed checkpoint)
         self.t0 = None
+        self.first_step = 0
+        self.projected: int | None = None  # the projected last step, once made
 
     @classmethod
     def spent_in(cls, stateful_callbacks: dict) -> float | None:
@@ -247,6 +256,7 @@ class TimeBudget(TrainerCallback, ExportableState):
 
     def on_train_begin(self, args, state, control, **kwargs):
         self.spent = self.spent_in(state.stateful_callbacks) or 0.0  # the checkpoint's clock when resuming
+        self.first_step = state.global_step
         self.t0 = time.perf_counter()
 
     def elapsed(self) -> float:
@@ -256,9 +266,31 @@ class TimeBudget(TrainerCallback, ExportableState):
         return {"args": {"minutes": self.seconds / 60}, "attributes": {"spent": self.elapsed()}}
 
     def on_step_end(self, args, state, control, **kwargs):
-        if self.t0 is not None and self.elapsed() > self.seconds:
+        if self.t0 is None:
+            return
+        elapsed = self.elapsed()
+        if self.projected is None:
+            self._project(state, elapsed)
+        if elapsed > self.seconds:
             control.should_training_stop = True
             control.should_save = True
+            if state.max_steps and state.global_step < state.max_steps and state.is_world_process_zero:
+                log_console().print(f"time budget: {self.seconds / 60:g} minutes spent at step {state.global_step:,} "
+                                    f"of --max_steps {state.max_steps:,} ({100 * state.global_step / state.max_steps:.0f}"
+                                    " % of the schedule)", highlight=False, markup=False)
+
+    def _project(self, state, elapsed: float) -> None:
+        ran, seconds = state.global_step - self.first_step, elapsed - self.spent
+        if ran < self.MIN_STEPS or seconds < self.PROJECT_AFTER * (self.seconds - self.spent) or not state.max_steps:
+            return
+        per_step = seconds / ran
+        self.projected = min(state.max_steps, state.global_step + round(max(0.0, self.seconds - elapsed) / per_step))
+        if self.projected < state.max_steps and state.is_world_process_zero:
+            log_console().print(
+                f"time budget: at {per_step:.2f} s a step the {self.seconds / 60:g}-minute budget ends at about step "
+                f"{self.projected:,} of --max_steps {state.max_steps:,} ({100 * self.projected / state.max_steps:.0f} "
+                "% of the schedule, its learning rate not yet decayed); lower --max_steps to about that or raise "
+                "--time_budget_minutes", highlight=False, markup=False)
 
 
 def log_console():

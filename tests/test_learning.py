@@ -168,6 +168,33 @@ def test_a_resumed_run_keeps_the_time_budget_it_was_given(model, d_inbc, tmp_pat
     assert fresh.elapsed() < 1.0
 
 
+def test_a_budget_that_ends_before_max_steps_says_so_once(capsys):
+    """At the step rate so far, a 10-minute budget at 2 s a step ends near step 300 of 1,000: one line says so (the
+    cosine schedule would be cut at 30 %), and the stop says how much of the schedule ran. A budget that fits says
+    nothing."""
+    from transformers import TrainerControl, TrainerState
+
+    from litevlp_train.callbacks import TimeBudget
+
+    def run(max_steps: int) -> str:
+        budget, control = TimeBudget(10), TrainerControl()
+        state = TrainerState(max_steps=max_steps, global_step=0)
+        budget.on_train_begin(None, state, control)
+        for step in range(1, 400):
+            state.global_step = step
+            budget.t0 -= 2.0  # each step takes two seconds
+            budget.on_step_end(None, state, control)
+            if control.should_training_stop:
+                break
+        return capsys.readouterr().out
+
+    short = run(1000)
+    assert short.count("budget ends at about step") == 1
+    assert "at 2.00 s a step the 10-minute budget ends at about step 300 of --max_steps 1,000 (30 %" in short
+    assert "10 minutes spent at step 300 of --max_steps 1,000 (30 % of the schedule)" in short
+    assert run(250) == ""
+
+
 def test_unknown_set_and_bad_eval_options_are_refused(model, d_inbc, tmp_path):
     with pytest.raises(DataError, match="--sets obj_loc not in the data"):
         train(*parse(["--model", str(model), "--data", str(d_inbc), "--output_dir", str(tmp_path / "a"),
