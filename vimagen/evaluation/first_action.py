@@ -29,8 +29,8 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from converters.parse import POINT
-from vimagen.records import Episode, ObjectInfo
 from vimagen.evaluation.run import EVAL_META, KIND, EvalConfig, EvalError, plan
+from vimagen.records import Episode, ObjectInfo
 
 NEAR_M = 0.04  # a pick within this distance of an object's centre is on it (the training loop's "within 4 cm")
 FIRST, LATER, LEFT, NONE = "the oracle's first", "moved later", "left in place", "none"
@@ -70,12 +70,15 @@ def _class(obj: ObjectInfo | None, oracle: Episode) -> str:
     return FIRST if moved and moved[0] == obj.obj_id else LATER if obj.obj_id in moved else LEFT
 
 
+def _best(objects: Iterable[ObjectInfo], oracle: Episode) -> str:
+    return min((_class(o, oracle) for o in objects), key=CLASSES.index, default=NONE)
+
+
 def _picked(point: np.ndarray, oracle: Episode, starts: dict[int, tuple[float, float]]) -> str:
     """The class of the pick: the best class among the objects whose centre lies within NEAR_M (an object resting
     in a container shares its centre, and suction takes the one on top: the moved one)."""
-    near = [o for o in oracle.objects if o.obj_id in starts
-            and np.linalg.norm(point - np.asarray(starts[o.obj_id])) <= NEAR_M]
-    return min((_class(o, oracle) for o in near), key=CLASSES.index, default=NONE)
+    return _best((o for o in oracle.objects if o.obj_id in starts
+                  and np.linalg.norm(point - np.asarray(starts[o.obj_id])) <= NEAR_M), oracle)
 
 
 def attribute(row: dict, oracle: Episode, starts: dict[int, tuple[float, float]]) -> FirstAction:
@@ -94,8 +97,8 @@ def attribute(row: dict, oracle: Episode, starts: dict[int, tuple[float, float]]
     if oracle.end_effector == "spatula":
         return FirstAction(*key, PUSH, PUSH, *errors)
     text = named_object(steps[0]["answer"] or "")
-    named = next((o for o in oracle.objects if o.description == text), None)
-    return FirstAction(*key, _picked(pick, oracle, starts), _class(named, oracle), *errors)
+    named = _best((o for o in oracle.objects if o.description == text), oracle)  # the best of like-named objects
+    return FirstAction(*key, _picked(pick, oracle, starts), named, *errors)
 
 
 def read_rows(directory: str | Path) -> list[dict]:
