@@ -254,8 +254,8 @@ def test_a_signal_during_eval_is_one_line_and_leaves_finished_shards_only(sig, c
     import time
 
     (tmp_path / "slow.py").write_text("import time\ndef f(request):\n    time.sleep(0.5)\n    return 'no idea'\n")
-    proc = _cli([*EVAL[:2], "slow:f", "--partitions", "L1", "--tasks", "rotate,visual_manipulation", "--episodes", 10,
-                 "--workers", 2, "--out", "e"], tmp_path)
+    proc = _cli([*EVAL[:2], "slow:f", "--partitions", "L1", "--tasks", "rotate,visual_manipulation", "--episodes", 40,
+                 "--workers", 2, "--out", "e"], tmp_path)  # 20 s of requests: the signal comes mid-run
     deadline = time.time() + 240
     while time.time() < deadline and not list((tmp_path / "e").glob(".*.tmp-*")):  # workers are writing shards
         time.sleep(0.2)
