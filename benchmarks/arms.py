@@ -122,7 +122,7 @@ def partition_table(arms: list[Arm], partition: str) -> list[str]:
 def first_action_table(arms: list[Arm]) -> list[str]:
     """Where each arm's first actions went on L1 (`vimagen first-actions` of WORK/eval-trained): counts of the
     picks, then of the names, as the oracle's first object / one it moves later / one it leaves / none."""
-    from vimagen.evaluation.first_action import CLASSES, NEAR_M, by_task, first_actions, read_rows
+    from vimagen.evaluation.first_action import CLASSES, NEAR_M, PUSH, by_task, first_actions, read_rows
     from vimagen.sim.world import World
 
     world, oracles = World(), {}
@@ -130,14 +130,17 @@ def first_action_table(arms: list[Arm]) -> list[str]:
               for a in arms]
     head = ["task", *(f"{a.label}: {what}" for a in arms for what in ("picked on", "named"))]
     lines = [f"First actions, L1 (trained models; each cell: {' / '.join(CLASSES)} of n; on: within "
-             f"{NEAR_M * 100:.0f} cm of the object's centre; pushes not counted; `vimagen first-actions`):", "",
+             f"{NEAR_M * 100:.0f} cm of the object's centre; n leaves out pushes and counts unparsed answers; "
+             "`vimagen first-actions`):", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for task in dict.fromkeys(t for table in tables for t in table):
         cells = []
         for table in tables:
             t = table.get(task)
             for counts in ((t.picked, t.named) if t else ({}, {})):
-                cells.append(" / ".join(str(counts.get(c, 0)) for c in CLASSES) + (f" of {t.episodes}" if t else ""))
+                n = t.episodes - counts.get(PUSH, 0) if t else 0
+                cells.append(" / ".join(str(counts.get(c, 0)) for c in CLASSES) + f" of {n}" if n else
+                             "pushes" if t else "")
         lines.append(f"| {'**all**' if task == 'all' else task} | " + " | ".join(cells) + " |")
     return lines + [""]
 
