@@ -21,6 +21,20 @@ if not (os.environ.get("RAY_AUTH_TOKEN") or os.environ.get("RAY_AUTH_TOKEN_PATH"
     os.environ.setdefault("RAY_AUTH_MODE", "token")
 
 
+def _default_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.fixture
+def default_sigint():
+    """A Popen `preexec_fn` that gives the child SIGINT as a terminal does. A shell without job control starts its
+    background commands (`./.ci/run &`, nohup) with SIGINT ignored, and Python then installs no KeyboardInterrupt
+    handler: without this a Ctrl-C test would pass or fail with how the test runner was started."""
+    return _default_sigint
+
+
 @pytest.fixture
 def disk_full():
     """A stand-in for any write call that fails as a full disk does (ENOSPC): monkeypatch it over the call."""

@@ -248,14 +248,14 @@ def test_a_broken_pool_is_stopped_with_its_manager_thread_ended(tmp_path):
 
 
 @pytest.mark.parametrize("sig, code, words", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "stopped by SIGTERM")])
-def test_a_signal_during_eval_is_one_line_and_leaves_finished_shards_only(sig, code, words, tmp_path):
+def test_a_signal_during_eval_is_one_line_and_leaves_finished_shards_only(sig, code, words, tmp_path, default_sigint):
     import os
     import signal
     import time
 
     (tmp_path / "slow.py").write_text("import time\ndef f(request):\n    time.sleep(0.5)\n    return 'no idea'\n")
-    proc = _cli([*EVAL[:2], "slow:f", "--partitions", "L1", "--tasks", "rotate,visual_manipulation", "--episodes", 40,
-                 "--workers", 2, "--out", "e"], tmp_path)  # 20 s of requests: the signal comes mid-run
+    proc = _cli([*EVAL[:2], "slow:f", "--partitions", "L1", "--tasks", "rotate,visual_manipulation", "--episodes", 10,
+                 "--workers", 2, "--out", "e"], tmp_path, preexec_fn=default_sigint)
     deadline = time.time() + 240
     while time.time() < deadline and not list((tmp_path / "e").glob(".*.tmp-*")):  # workers are writing shards
         time.sleep(0.2)

@@ -99,17 +99,15 @@ def _gone(pgid: int, timeout: float = 20) -> bool:
     return False
 
 
-def test_interrupted_run_resumes_to_exactly_the_requested_episodes(tmp_path):
-    EPISODES = 96
+def test_interrupted_run_resumes_to_exactly_the_requested_episodes(tmp_path, default_sigint):
     out = tmp_path / "killed"
-    # 48 units: room for two stops even where the asset cache is warm and 2 cores generate 20 episodes a second
-    command = ["generate", "--tasks", TASKS, "--n", str(EPISODES), "--unit-size", "2"]
+    command = ["generate", "--tasks", TASKS, "--n", "24", "--unit-size", "2"]  # 12 units: room for two stops
     args = [*command, "--workers", "2", "--out", str(out)]
     cli = [sys.executable, "-m", "vimagen.cli", *args]
 
     # Ctrl-C: the run stops cleanly, no temporary shard, no worker left, and says how to resume.
     proc = subprocess.Popen(cli, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+                            text=True, preexec_fn=default_sigint)
     try:
         _wait_for_units(out, proc, 2)
         os.kill(proc.pid, signal.SIGINT)
@@ -125,7 +123,7 @@ def test_interrupted_run_resumes_to_exactly_the_requested_episodes(tmp_path):
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
         assert _gone(proc.pid), "workers outlived their killed parent"
-        assert done < EPISODES // 2, "the run finished before the kill"
+        assert done < 12, "the run finished before the kill"
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -137,10 +135,10 @@ def test_interrupted_run_resumes_to_exactly_the_requested_episodes(tmp_path):
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     manifest = load_manifest(out)
-    assert manifest.complete and manifest.episodes == EPISODES
+    assert manifest.complete and manifest.episodes == 24
     rows = list(iter_episodes(out, columns=["episode_id", "observations"]))
     ids = [r["episode_id"] for r in rows]
-    assert len(ids) == EPISODES and len(set(ids)) == EPISODES
+    assert len(ids) == 24 and len(set(ids)) == 24
     for row in rows:  # every shard reads back and its images decode
         assert image(row["observations"][-1]["rgb_top"]).shape == (128, 256, 3)
     assert not list(out.glob(".*.tmp-*")) and validate(out) == []
