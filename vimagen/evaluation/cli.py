@@ -1,4 +1,5 @@
-"""The `vimagen eval` and `vimagen sweep` commands (registered on the `vimagen` app in vimagen/cli.py)."""
+"""The `vimagen eval`, `sweep`, `compare-sweeps` and `first-actions` commands (registered on the `vimagen` app in
+vimagen/cli.py)."""
 from __future__ import annotations
 
 import json
@@ -413,7 +414,6 @@ def first_actions_command(
     if out is not None:
         write_text_atomic(out, mark + "\n\n" + text)
         console.print(f"wrote {out}", highlight=False, soft_wrap=True)
-
 
 
 def _check_first_actions_out(out: Path, mark: str) -> None:
