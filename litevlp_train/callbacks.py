@@ -113,11 +113,13 @@ class ClosedLoop:
     """Closed-loop episodes of `tasks` with a live model: seeds first_seed, first_seed + 1, ... of `partition`."""
 
     def __init__(self, encoder: ChatEncoder, tasks: Sequence[str], episodes: int, partition: str = "L1",
-                 first_seed: int = 200_000, format: str = "d-inbc", max_steps: int = 8, near: float = 0.04,
+                 first_seed: int = 200_000, format: str = "d-inbc", max_steps: int = 8, near: float | None = None,
                  max_new_tokens: int = 96):
         self.encoder, self.tasks, self.episodes = encoder, list(tasks), episodes
         self.partition, self.first_seed, self.format = partition, first_seed, format
-        self.max_steps, self.near, self.max_new_tokens = max_steps, near, max_new_tokens
+        from vimagen.evaluation.first_action import NEAR_M  # "within 4 cm", the rule `vimagen first-actions` reads by
+
+        self.max_steps, self.near, self.max_new_tokens = max_steps, NEAR_M if near is None else near, max_new_tokens
         self._world = None
         self._oracle_picks: dict[tuple[str, int], tuple[float, float] | None] = {}
 
