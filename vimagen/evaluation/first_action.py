@@ -26,10 +26,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from converters.parse import POINT
-from vimagen.evaluation.run import EVAL_META, KIND, EvalConfig, EvalError, plan
+from vimagen.evaluation.run import EVAL_META, EvalConfig, EvalError, finished, plan
+from vimagen.evaluation.run import read_rows as run_read_rows
 from vimagen.records import Episode, ObjectInfo
 
 NEAR_M = 0.04  # a pick within this distance of an object's centre is on it (the training loop's "within 4 cm")
@@ -102,25 +102,18 @@ def attribute(row: dict, oracle: Episode, starts: dict[int, tuple[float, float]]
 
 
 def read_rows(directory: str | Path) -> list[dict]:
-    """The COLUMNS of every episode of a finished evaluation (`vimagen eval --out`). Raises EvalError naming what
-    is missing."""
+    """The COLUMNS of every episode of a finished evaluation (`vimagen eval --out`), every shard as eval.json
+    recorded it. Raises EvalError naming what is missing."""
     out = Path(directory)
     try:
-        meta = json.loads((out / EVAL_META).read_text())
-        config = EvalConfig.from_dict(meta["config"])
+        config = EvalConfig.from_dict(json.loads((out / EVAL_META).read_text())["config"])
     except (OSError, ValueError, KeyError, TypeError):
         raise EvalError(f"{out} is not an evaluation (no readable {EVAL_META}); run `vimagen eval --out {out}` "
                         "first") from None
-    if meta.get("kind") != KIND or not meta.get("complete"):
+    units = plan(config)
+    if not finished(out, config, units):
         raise EvalError(f"{out} is not a finished evaluation; run the same `vimagen eval` again to finish it")
-    rows = []
-    for unit in plan(config):
-        try:
-            rows += pq.ParquetFile(out / unit.shard_name).read(columns=list(COLUMNS)).to_pylist()
-        except (OSError, ValueError) as err:
-            raise EvalError(f"{out / unit.shard_name} cannot be read ({err}); run the same `vimagen eval` again "
-                            "to evaluate it anew") from None
-    return rows
+    return run_read_rows(out, units, list(COLUMNS))
 
 
 def oracle_episode(world, task: str, partition: str, seed: int) -> tuple[Episode, dict[int, tuple[float, float]]]:

@@ -483,11 +483,11 @@ def units_to_run(out: Path, units: list[EvalUnit], meta: dict) -> list[EvalUnit]
     return todo
 
 
-def read_rows(out: Path, units: list[EvalUnit]) -> list[dict]:
-    """The summary columns of every episode of the units' shards."""
+def read_rows(out: Path, units: list[EvalUnit], columns: list[str] = SUMMARY_COLUMNS) -> list[dict]:
+    """The `columns` (by default the summary's) of every episode of the units' shards."""
     rows = []
     for u in units:
-        rows += pq.ParquetFile(out / u.shard_name).read(columns=SUMMARY_COLUMNS).to_pylist()
+        rows += pq.ParquetFile(out / u.shard_name).read(columns=columns).to_pylist()
     return rows
 
 
