@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import IO
 
+from converters.auxiliary import AUX_SETS
 from converters.retries import RETRY_SETS
 from litevlp_train.tiny import TOKENIZER_STYLES
 from vimagen.evaluation.summary import wilson  # Wilson 95 % interval, percent
@@ -51,6 +52,8 @@ TASK_GROUPS = {
                      "pick_in_order_then_restore", "sweep_without_exceeding"),
 }
 AUX_B_SETS = ("obj_loc", "obj_det", "act_pred", "fut_pred")
+SCENE_LOC_FORMAT = "scene-loc"  # vimagen's own auxiliary set (converters.auxiliary): a box read from the text
+SCENE_LOC_SETS = AUX_SETS[SCENE_LOC_FORMAT]
 MODEL_SIZE_OPTIONS = ("hidden", "layers", "heads", "image_size", "downsample_ratio")  # make-model's, by LearnOptions field
 HELD_OUT_SEED = 100_000  # train-partition seeds far from the training blocks (0 ...)
 
@@ -72,7 +75,8 @@ class LearnOptions:
     """Episodes generated per task for training."""
     sets: str | None = None
     """Sets trained on: the format's set (d-inbc or litevlp-m) plus any of aux-b's obj_loc, obj_det, act_pred,
-    fut_pred (default: the format's set and obj_loc)."""
+    fut_pred and scene_loc (`vimagen convert --format scene-loc`: an object's box read from the observations'
+    detection text, no image) (default: the format's set and obj_loc)."""
     mix: bool = False
     """LLaRA's 1:1 mix: each auxiliary set capped at the D-inBC count (`vimagen convert --mix`), instead of all of
     aux-b's samples beside D-inBC."""
@@ -157,7 +161,7 @@ class LearnOptions:
 
     @property
     def needs_aux_b(self) -> bool:
-        return bool(self.aux_sets or self.grounding_weight)  # the grounding targets come from aux-b's obj_det boxes
+        return bool(set(self.aux_sets) - set(SCENE_LOC_SETS) or self.grounding_weight)  # the grounding targets come from aux-b's obj_det boxes
 
     @property
     def mixed(self) -> bool:
@@ -181,9 +185,12 @@ class LearnOptions:
         together (before anything is run)."""
         sets = self.sets or f"{self.format},obj_loc"
         names = [s for s in sets.split(",") if s]
-        unknown = set(names) - {self.format, *AUX_B_SETS}
+        unknown = set(names) - {self.format, *AUX_B_SETS, *SCENE_LOC_SETS}
         if self.format not in names or unknown:
-            sys.exit(f"learn: --sets must hold {self.format} and only aux-b's {', '.join(AUX_B_SETS)} (got {sets})")
+            sys.exit(f"learn: --sets must hold {self.format} and only aux-b's {', '.join(AUX_B_SETS)} or "
+                     f"{', '.join(SCENE_LOC_SETS)} (got {sets})")
+        if self.mix and set(names) & set(SCENE_LOC_SETS):
+            sys.exit(f"learn: --mix is LLaRA's aux-b mix; {', '.join(SCENE_LOC_SETS)} is not part of it")
         if self.mix and self.format != "d-inbc":
             sys.exit(f"learn: --mix is LLaRA's D-inBC mix; it does not go with --format {self.format}")
         if self.mix and self.needs_aux_b and self.retry_samples:
@@ -407,6 +414,10 @@ def convert(stages: Stages, o: LearnOptions, work: Path) -> list[Path]:
         data = [work / "aux-b-mix"] if o.mixed else data + [work / "aux-b"]
         stages.run("convert", ["vimagen", "convert", str(work / "episodes"), "--format", "aux-b", "--out",
                                str(data[-1]), "--workers", str(o.workers), *(["--mix"] if o.mixed else [])])
+    if set(o.aux_sets) & set(SCENE_LOC_SETS):
+        data.append(work / SCENE_LOC_FORMAT)
+        stages.run("convert", ["vimagen", "convert", str(work / "episodes"), "--format", SCENE_LOC_FORMAT, "--out",
+                               str(data[-1]), "--workers", str(o.workers)])
     return data
 
 

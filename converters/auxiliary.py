@@ -6,6 +6,11 @@
 - fut_pred: the scene after an action (detection text of observation t), given observation t-1 and the action.
 - spa_rel: left/right, top/bottom and centre distances of every ordered pair of objects of an image.
 - tmp_rel: how the centre distance of every ordered pair changes between observations t-1 and t.
+- scene_loc (vimagen's, not LLaRA's): where one named object is, read from text alone: the detection text of the
+  observations so far, written as a litevlp-m request writes them ("Observation before step k: ..." then "Current
+  observation: ..."), no image; the answer is the object's box in the current observation. A litevlp-m request
+  lists every current object with its box, so a policy that names the right object has only to copy its box; this
+  set teaches that copy (format scene-loc).
 Aux-B = the first four, Aux-D = all six. Questions are drawn from LLaRA's template lists with a generator
 seeded by (seed, set, episode), so a conversion is the same on every run and with any number of workers.
 """
@@ -23,13 +28,15 @@ from detectors import Detector
 from . import templates as T
 from .actions import episode_action_texts
 from .episodes import EpisodeRecord
-from .samples import Sample, asset_image, asset_located, frame_image
+from .samples import LITEVLP_CURRENT, LITEVLP_OBSERVATION, Sample, asset_image, asset_located, frame_image
 from .scenes import Located, locate, scene_text
 
 AUX_SETS = {
     "aux-b": ("obj_det", "obj_loc", "act_pred", "fut_pred"),
     "aux-d": ("obj_det", "obj_loc", "act_pred", "fut_pred", "spa_rel", "tmp_rel"),
+    "scene-loc": ("scene_loc",),
 }
+TEXT_ONLY_SETS = ("scene_loc",)  # sets whose samples hold no image
 SPA_REL_ANSWER = (
     "{ego} is {lr} and {tb} from {ref} with 2d center distance (x,y) of <d>({dx:.3f}, {dy:.3f})</d> "
     "and euclidean center distance of <e>{dist:.3f}</e>."
@@ -87,6 +94,19 @@ def obj_loc(ep, images: _Images, rng) -> Iterator[Sample]:
         for k, item in enumerate(found):
             human = "<image>\n" + _pick(rng, T.OBJ_LOC).replace("{object}", item.obj.text)
             yield _sample(ep, "obj_loc", step, image, human, item.text + ".", f"#{k}")
+
+
+def scene_loc(ep, images: _Images, rng) -> Iterator[Sample]:
+    """One sample per observation: one of its objects, drawn, asked about after the observations so far."""
+    for t, found in enumerate(images.frames):
+        if not found:
+            continue
+        item = found[int(rng.integers(len(found)))]
+        observed = "".join(LITEVLP_OBSERVATION.format(step=j + 1) + scene_text(images.frames[j]) for j in range(t))
+        observed += LITEVLP_CURRENT + scene_text(found)
+        human = observed.lstrip("\n") + "\n" + T.SCENE_LOC.replace("{object}", item.obj.text)
+        yield Sample(f"scene_loc/{ep.key}/{t}", "scene_loc", ep.task, ep.partition, ep.key, t, [], human,
+                     item.text + ".")
 
 
 def act_pred(ep, images: _Images, rng) -> Iterator[Sample]:
@@ -199,6 +219,7 @@ def tmp_rel(ep, images: _Images, rng) -> Iterator[Sample]:
 BUILDERS = {
     "obj_det": obj_det,
     "obj_loc": obj_loc,
+    "scene_loc": scene_loc,
     "act_pred": act_pred,
     "fut_pred": fut_pred,
     "spa_rel": spa_rel,

@@ -137,6 +137,9 @@ OBJ_DET = (
     ),
 )
 
+SCENE_LOC = (  # vimagen's scene_loc set (auxiliary.py): the box read from the detection text, no image
+    "Where is {object} in the current observation? Answer with its box in the format <b>(x, y), {w, h}</b>."
+)
 OBJ_LOC = (
     (
         "Where is {object} located in the image? Please use the format <b>(x, y), {w, h}</b> where x and "

@@ -19,6 +19,7 @@ from vimagen.generation.lock import is_busy
 from vimagen.recorder import file_sha256
 from vimagen.writers import TEMP_NAME
 
+from .auxiliary import TEXT_ONLY_SETS
 from .convert import EXPORT_DIRS, is_ours
 from .episodes import ConvertError
 from .export import internvl_conversations
@@ -29,7 +30,7 @@ from .parse import AnswerError, parse_answer
 from .writer import SCHEMA
 
 ACTION_SETS = set(MAIN_FORMATS) | {"act_pred"}
-BOX_SETS = {"obj_det", "obj_loc", "fut_pred"}
+BOX_SETS = {"obj_det", "obj_loc", "scene_loc", "fut_pred"}
 _DELTA = re.compile(r"<d>\((.+?), (.+?)\)</d>")
 _DISTANCE = re.compile(r"<e>(.+?)</e>")
 _TOKEN = re.compile(r"<image(\d*)>")
@@ -59,7 +60,7 @@ def check_sample(row: dict) -> list[str]:
         problems.append(f"image tokens {tokens} do not match its {n_images} images")
     elif tokens and tokens[0] == "" and len(tokens) != n_images:
         problems.append(f"{len(tokens)} <image> tokens for {n_images} images")
-    elif not tokens:
+    elif not tokens and row["set"] not in TEXT_ONLY_SETS:
         problems.append("no image token in the question")
     if len(row["image_roles"]) != n_images:
         problems.append("image_roles and images differ in length")
