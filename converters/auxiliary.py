@@ -8,7 +8,7 @@
 - tmp_rel: how the centre distance of every ordered pair changes between observations t-1 and t.
 - scene_loc (vimagen's, not LLaRA's): where one named object is, read from text alone: the detection text of the
   observations so far, written as a litevlp-m request writes them ("Observation before step k: ..." then "Current
-  observation: ..."), no image; the answer is the object's box in the current observation. A litevlp-m request
+  observation: ..."; every earlier observation, where a request shows the last --max-history), no image; the answer is the object's box in the current observation. A litevlp-m request
   lists every current object with its box, so a policy that names the right object has only to copy its box; this
   set teaches that copy (format scene-loc).
 Aux-B = the first four, Aux-D = all six. Questions are drawn from LLaRA's template lists with a generator

@@ -12,7 +12,8 @@ import typer
 
 FORMAT_HELP = (
     "d-inbc, inbc (LLaRA), litevlp-s, litevlp-m (LiteVLP), aux-b, aux-d (LLaRA's auxiliary sets: "
-    "obj_det, obj_loc, act_pred, fut_pred; aux-d adds spa_rel, tmp_rel)."
+    "obj_det, obj_loc, act_pred, fut_pred; aux-d adds spa_rel, tmp_rel), scene-loc (vimagen's: a box read from "
+    "the observations' detection text, no image)."
 )
 
 

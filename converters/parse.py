@@ -20,6 +20,7 @@ from .geometry import image_to_position
 
 POINT = re.compile(r"\(.+?,.+?\)")
 ROTATION = re.compile(r"\[(-*\d*)\]")
+OBJECT_TEXT = re.compile(r"<p>(.*?)</p>")
 
 
 class AnswerError(ValueError):
@@ -101,3 +102,10 @@ def first_action(answer: str) -> Action:
     """The first step of an answer, what a single-step policy (LLaRA's "s" mode) executes; later steps that do
     not read do not matter. Raises AnswerError when the first step does not read."""
     return first_step(answer).to_action()
+
+
+def named_object(answer: str) -> str | None:
+    """The object text of the answer's first step: the first <p>...</p> before its first point."""
+    first_point = POINT.search(answer)
+    match = OBJECT_TEXT.search(answer[: first_point.start()] if first_point else answer)
+    return match.group(1) if match else None

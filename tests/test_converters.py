@@ -241,6 +241,28 @@ def test_aux_sets_follow_llara():
     assert [s.human for s in again] == [s.human for s in sets["obj_det"]]  # seeded template draws
 
 
+def test_scene_loc_asks_a_box_the_current_observation_s_text_gives_as_a_litevlp_m_request_writes_it():
+    """scene_loc: text only, one sample per observation; the observations so far as litevlp-m writes them, and the
+    answer is the asked object's line of the current scene."""
+    ep = synthetic_episode()
+    samples = aux_samples(ep, ("scene_loc",), ExactDetector())["scene_loc"]
+    assert [s.step for s in samples] == [0, 1, 2] and all(s.images == [] for s in samples)
+    assert [s.id for s in samples] == [f"scene_loc/{ep.key}/{t}" for t in range(3)]
+    first, last = samples[0], samples[2]
+    assert first.human.startswith("Current observation: <scene>") and "Observation before" not in first.human
+    before, current = last.human.split("\nCurrent observation: ")
+    assert before.startswith("Observation before step 1: <scene>") and "\nObservation before step 2: <scene>" in before
+    assert last.answer.endswith("</b>.") and "\n" + last.answer in "\n" + current.split("</scene>")[0][7:] + "\n"
+    name = last.answer.split(" at <b>")[0]
+    assert current.endswith(f"Where is {name} in the current observation? Answer with its box in the format "
+                            "<b>(x, y), {w, h}</b>.")
+    # The same lines as the litevlp-m request of the same step writes for its current observation.
+    request = next(s for s in main_samples(ep, "litevlp-m", ExactDetector()) if s.step == 1)
+    assert samples[1].human.split("\nWhere is")[0] in request.human
+    again = aux_samples(ep, ("scene_loc",), ExactDetector(), seed=0)["scene_loc"]
+    assert [(s.human, s.answer) for s in again] == [(s.human, s.answer) for s in samples]  # seeded draws
+
+
 @pytest.fixture(scope="module")
 def converted(small_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("conv") / "d-inbc"

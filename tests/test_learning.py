@@ -366,6 +366,27 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
     assert not (tmp_path / "refused").exists() and len(ran) == 11  # those of the first run only
 
 
+def test_learn_benchmark_trains_on_scene_loc_from_its_own_conversion(learn_loop, tmp_path):
+    """--sets may name scene_loc (a box read from the observations' text): the loop converts it (format scene-loc)
+    and trains on it; LLaRA's --mix does not hold it."""
+    learn, _, _ = learn_loop
+    ran: list[list[str]] = []
+    work = tmp_path / "plan"
+    learn.main(["--work", str(work), "--tasks", "long-horizon", "--format", "litevlp-m", "--sets",
+                "litevlp-m,scene_loc"], runner=lambda argv, log: ran.append(argv) or 0)
+    converts = [a for a in ran if a[1] == "convert"]
+    assert ["vimagen", "convert", str(work / "episodes"), "--format", "scene-loc", "--out", str(work / "scene-loc"),
+            "--workers", "2"] in converts
+    train = next(a for a in ran if a[1] == "train")
+    assert train[train.index("--sets") + 1:train.index("--sets") + 4] == ["litevlp-m", "scene_loc", "litevlp-m-retry"]
+    data = [train[i + 1] for i, a in enumerate(train) if a == "--data"]
+    assert data == [str(work / "litevlp-m-retry"), str(work / "aux-b"), str(work / "scene-loc")]  # aux-b: grounding
+    with pytest.raises(SystemExit, match="scene_loc is not part of it"):
+        learn.main(["--work", str(tmp_path / "refused"), "--mix", "--no-retry-samples", "--sets", "d-inbc,scene_loc"],
+                   runner=lambda argv, log: ran.append(argv) or 0)
+    assert not (tmp_path / "refused").exists()
+
+
 def test_learn_benchmark_init_from_fine_tunes_another_run_s_checkpoint(learn_loop, tmp_path, capsys):
     """--init-from: no model is made; the start (a d-inbc run) is evaluated in this run's format (litevlp-m, with
     --force-format) where the untrained model would be, then trained on; the report names the start. A size option,

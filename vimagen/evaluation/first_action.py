@@ -18,7 +18,6 @@ from the first pick (push start) to the oracle's and from the first place (push 
 from __future__ import annotations
 
 import json
-import re
 import statistics
 from collections import Counter
 from collections.abc import Iterable, Sequence
@@ -27,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from converters.parse import POINT
+from converters.parse import named_object
 from vimagen.evaluation.run import EVAL_META, EvalConfig, EvalError, finished, plan
 from vimagen.evaluation.run import read_rows as run_read_rows
 from vimagen.records import Episode, ObjectInfo
@@ -37,7 +36,6 @@ FIRST, LATER, LEFT, NONE = "the oracle's first", "moved later", "left in place",
 CLASSES = (FIRST, LATER, LEFT, NONE)  # of both readings, in this order in every table
 UNPARSED, PUSH = "unparsed", "push"
 COLUMNS = ("task", "partition", "seed", "success", "step_records")
-OBJECT_TEXT = re.compile(r"<p>(.*?)</p>")
 MARK = "<!-- written by vimagen first-actions from"  # the first line of its --out, then the evaluations (JSON)
 
 
@@ -54,13 +52,6 @@ class FirstAction:
     named: str
     pick_error_m: float | None
     place_error_m: float | None
-
-
-def named_object(answer: str) -> str | None:
-    """The object text of the answer's first step: the first <p>...</p> before its first point."""
-    first_point = POINT.search(answer)
-    match = OBJECT_TEXT.search(answer[: first_point.start()] if first_point else answer)
-    return match.group(1) if match else None
 
 
 def _class(obj: ObjectInfo | None, oracle: Episode) -> str:
