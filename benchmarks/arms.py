@@ -121,14 +121,15 @@ def partition_table(arms: list[Arm], partition: str) -> list[str]:
 
 def first_action_table(arms: list[Arm]) -> list[str]:
     """Where each arm's first actions went on L1 (`vimagen first-actions` of WORK/eval-trained): counts of the
-    picks, then of the names, as the oracle's first object / one it moves later / one it leaves / none."""
+    picks, then of the names, as the oracle's first object / one it moves later / one it leaves / none, then the
+    picks on the object the answer names, of the answers that name an object of the scene."""
     from vimagen.evaluation.first_action import CLASSES, NEAR_M, PUSH, by_task, first_actions, read_rows
     from vimagen.sim.world import World
 
     world, oracles = World(), {}
     tables = [{t.task: t for t in by_task(first_actions(read_rows(a.work / "eval-trained"), world, oracles))}
               for a in arms]
-    head = ["task", *(f"{a.label}: {what}" for a in arms for what in ("picked on", "named"))]
+    head = ["task", *(f"{a.label}: {what}" for a in arms for what in ("picked on", "named", "picked on the named"))]
     lines = [f"First actions, L1 (trained models; each cell: {' / '.join(CLASSES)} of n; on: within "
              f"{NEAR_M * 100:.0f} cm of the object's centre; n leaves out pushes and counts unparsed answers; "
              "`vimagen first-actions`):", "",
@@ -141,6 +142,7 @@ def first_action_table(arms: list[Arm]) -> list[str]:
                 n = t.episodes - counts.get(PUSH, 0) if t else 0
                 cells.append(" / ".join(str(counts.get(c, 0)) for c in CLASSES) + f" of {n}" if n else
                              "pushes" if t else "")
+            cells.append(f"{t.on_named} of {t.naming}" if t and t.naming else "")
         lines.append(f"| {'**all**' if task == 'all' else task} | " + " | ".join(cells) + " |")
     return lines + [""]
 

@@ -37,7 +37,8 @@ def test_the_oracle_s_own_first_actions_are_the_oracle_s_first_object(oracle_eva
     # rearrange too: its objects' pose_before is the goal, so the pick is read against the scene before action 1
     assert "| visual_manipulation | 1 | 1 | 0 | 0 | 0 |  |" in text and "| rearrange | 1 | 1 | 0 | 0 | 0 |  |" in text
     assert "| sweep_without_exceeding | 1 | 0 | 0 | 0 | 0 | 1 push |" in text
-    assert text.count("| **all** | 3 | 2 | 0 | 0 | 0 | 1 push |") == 2  # picked, then named
+    assert "| **all** | 3 | 2 | 0 | 0 | 0 | 1 push | 0.0" in text  # picked (with the median errors), then named
+    assert "| **all** | 3 | 2 | 0 | 0 | 0 | 1 push | 2 of 2 |" in text
     # the same command again rewrites its own file; other evaluations are refused, and so is a file not its own
     assert runner.invoke(app, ["first-actions", str(oracle_eval), "--out", str(md)]).exit_code == 0
     other = runner.invoke(app, ["first-actions", str(oracle_eval), str(oracle_eval), "--out", str(md)])
@@ -89,9 +90,16 @@ def test_each_class_of_pick_and_name(oracle_eval, world):
     assert (lost.picked, lost.named) == (fa.NONE, fa.NONE)
     unread = variant(action=False)
     assert (unread.picked, unread.named, unread.pick_error_m) == (fa.UNPARSED, fa.UNPARSED, None)
-    tables = fa.by_task([as_is, wrong, lost, unread])
+    # the right object named, the pick on another: the named object's own pick is what is missing
+    first = next(o for o in episode.objects if o.obj_id == episode.actions[0].obj_id)
+    astray = variant(pick=starts[left.obj_id], name=first.description)
+    assert (astray.picked, astray.named, astray.on_named) == (fa.LEFT, fa.FIRST, False)
+    assert (as_is.on_named, wrong.on_named, lost.on_named, unread.on_named) == (True, True, None, None)
+    tables = fa.by_task([as_is, wrong, lost, unread, astray])
     assert [t.task for t in tables] == ["visual_manipulation", "all"]
-    assert tables[-1].picked == {fa.FIRST: 1, fa.LEFT: 1, fa.NONE: 1, fa.UNPARSED: 1}
+    assert tables[-1].picked == {fa.FIRST: 1, fa.LEFT: 2, fa.NONE: 1, fa.UNPARSED: 1}
+    assert (tables[-1].on_named, tables[-1].naming) == (2, 3)
+    assert "| **all** | 5 | 2 | 0 | 1 | 1 | 1 unparsed | 2 of 3 |" in fa.markdown(tables)
 
 
 def test_the_named_object_is_the_first_step_s():

@@ -539,8 +539,9 @@ def test_arms_prints_the_arms_side_by_side_with_the_difference_and_its_interval(
     shutil.copytree(a / "eval-trained", c / "eval-trained")
     arms.main([f"a={a}", f"c={c}", "--first-actions"])
     out = capsys.readouterr().out
-    assert "First actions, L1" in out and "| rearrange | " + " | ".join(["1 / 0 / 0 / 0 of 1"] * 4) + " |" in out
-    assert "| **all** | " + " | ".join(["2 / 0 / 0 / 0 of 2"] * 4) + " |" in out
+    assert "First actions, L1" in out
+    assert "| rearrange | " + " | ".join(["1 / 0 / 0 / 0 of 1", "1 / 0 / 0 / 0 of 1", "1 of 1"] * 2) + " |" in out
+    assert "| **all** | " + " | ".join(["2 / 0 / 0 / 0 of 2", "2 / 0 / 0 / 0 of 2", "2 of 2"] * 2) + " |" in out
     with pytest.raises(SystemExit, match="has no report.json"):
         arms.main([f"a={a}", f"b={tmp_path / 'missing'}"])
     with pytest.raises(SystemExit, match="LABEL=WORK"):

@@ -52,6 +52,7 @@ class FirstAction:
     named: str
     pick_error_m: float | None
     place_error_m: float | None
+    on_named: bool | None = None  # the pick within NEAR_M of the object the text names (None: it names none here)
 
 
 def _class(obj: ObjectInfo | None, oracle: Episode) -> str:
@@ -88,8 +89,11 @@ def attribute(row: dict, oracle: Episode, starts: dict[int, tuple[float, float]]
     if oracle.end_effector == "spatula":
         return FirstAction(*key, PUSH, PUSH, *errors)
     text = named_object(steps[0]["answer"] or "")
-    named = _best((o for o in oracle.objects if o.description == text), oracle)  # the best of like-named objects
-    return FirstAction(*key, _picked(pick, oracle, starts), named, *errors)
+    like_named = [o for o in oracle.objects if o.description == text and o.obj_id in starts]
+    named = _best(like_named, oracle)  # the best of like-named objects
+    on_named = any(np.linalg.norm(pick - np.asarray(starts[o.obj_id])) <= NEAR_M for o in like_named) \
+        if like_named else None
+    return FirstAction(*key, _picked(pick, oracle, starts), named, *errors, on_named)
 
 
 def read_rows(directory: str | Path) -> list[dict]:
@@ -147,6 +151,8 @@ class TaskFirstActions:
     named: dict[str, int]
     pick_error_m: float | None
     place_error_m: float | None
+    on_named: int = 0  # first picks on the object their answer names
+    naming: int = 0  # first answers that name an object of the scene
 
 
 def by_task(actions: Sequence[FirstAction]) -> list[TaskFirstActions]:
@@ -154,7 +160,8 @@ def by_task(actions: Sequence[FirstAction]) -> list[TaskFirstActions]:
     tasks = list(dict.fromkeys(a.task for a in actions))
     groups = [(t, [a for a in actions if a.task == t]) for t in tasks] + [("all", list(actions))]
     return [TaskFirstActions(t, len(g), dict(Counter(a.picked for a in g)), dict(Counter(a.named for a in g)),
-                             _median([a.pick_error_m for a in g]), _median([a.place_error_m for a in g]))
+                             _median([a.pick_error_m for a in g]), _median([a.place_error_m for a in g]),
+                             sum(a.on_named is True for a in g), sum(a.on_named is not None for a in g))
             for t, g in groups]
 
 
@@ -181,8 +188,10 @@ def markdown(tables: Sequence[TaskFirstActions], title: str = "") -> str:
         name = f"**{t.task}**" if t.task == "all" else t.task
         lines.append(f"| {name} | {t.episodes} | " + " | ".join(counts(t, t.picked))
                      + f" | {metres(t.pick_error_m)} / {metres(t.place_error_m)} |")
-    lines += ["", f"| task | n | named: {head} | other |", "|---|---|" + "---|" * (len(CLASSES) + 1)]
+    lines += ["", f"| task | n | named: {head} | other | picked on the named object |",
+              "|---|---|" + "---|" * (len(CLASSES) + 2)]
     for t in tables:
         name = f"**{t.task}**" if t.task == "all" else t.task
-        lines.append(f"| {name} | {t.episodes} | " + " | ".join(counts(t, t.named)) + " |")
+        lines.append(f"| {name} | {t.episodes} | " + " | ".join(counts(t, t.named))
+                     + f" | {t.on_named} of {t.naming} |")
     return "\n".join(lines) + "\n"

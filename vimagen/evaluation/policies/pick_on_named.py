@@ -1,6 +1,10 @@
 """`pick-on-named:SPEC`: the answers of the policy SPEC with the first step's pick moved onto the object the answer
 names, at the centre of its box in the request's current detections. A diagnostic, not a policy to deploy.
 
+The place stays as written. A learned policy's place is its guess of where the object goes, not a point tied to
+its own pick. (Moving the place with the pick, as the oracle's place is its target plus the turned offset of its
+pick from the object's centre, changed `pick-on-named:oracle` from 82 to 84 of 140: the offsets are 1-2 cm.)
+
 What it measures: how much of a policy's failure is finding the object it chose. `vimagen first-actions` showed
 policies that name the right object and pick elsewhere; this wrapper asks what they would achieve if the pick always
 landed on the object they name. The box is the one a litevlp-m request's text gives for the current observation
@@ -8,8 +12,11 @@ landed on the object they name. The box is the one a litevlp-m request's text gi
 answer is the policy's own: the place, the rotation, an answer naming no object or an object not in view (left as
 written), and every push (a spatula's answer names no object).
 
-Box centres are not the oracle's pick points: a ring, a frame or a letter may have no surface at its centre.
-`pick-on-named:oracle` measures what picking at box centres itself loses.
+Box centres are not the oracle's pick points: a ring, a frame or a letter may have no surface at its centre, and the
+front camera looks at the objects from the side, so a box centre read as a table point lies 1-2 cm from the
+object's centre. `pick-on-named:oracle` measures what picking at box centres itself loses: on the seven
+long-horizon tasks it succeeds in 82 of 140 L1 episodes (the oracle: see the same note) (docs/learning/
+long-horizon.md, stop 36). That is also the most a policy gets by copying its request's box.
 """
 from __future__ import annotations
 
