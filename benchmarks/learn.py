@@ -161,7 +161,8 @@ class LearnOptions:
 
     @property
     def needs_aux_b(self) -> bool:
-        return bool(set(self.aux_sets) - set(SCENE_LOC_SETS) or self.grounding_weight)  # the grounding targets come from aux-b's obj_det boxes
+        # aux-b's sets, or the grounding loss, whose targets come from aux-b's obj_det boxes
+        return bool(set(self.aux_sets) - set(SCENE_LOC_SETS) or self.grounding_weight)
 
     @property
     def mixed(self) -> bool:

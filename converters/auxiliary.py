@@ -6,13 +6,14 @@
 - fut_pred: the scene after an action (detection text of observation t), given observation t-1 and the action.
 - spa_rel: left/right, top/bottom and centre distances of every ordered pair of objects of an image.
 - tmp_rel: how the centre distance of every ordered pair changes between observations t-1 and t.
-- scene_loc (vimagen's, not LLaRA's): where one named object is, read from text alone: the detection text of the
-  observations so far, written as a litevlp-m request writes them ("Observation before step k: ..." then "Current
-  observation: ..."; every earlier observation, where a request shows the last --max-history), no image; the answer is the object's box in the current observation. A litevlp-m request
-  lists every current object with its box, so a policy that names the right object has only to copy its box; this
-  set teaches that copy (format scene-loc).
 Aux-B = the first four, Aux-D = all six. Questions are drawn from LLaRA's template lists with a generator
 seeded by (seed, set, episode), so a conversion is the same on every run and with any number of workers.
+
+scene_loc (format scene-loc) is vimagen's own, not LLaRA's: where one named object is, read from text alone. The
+human turn is the detection text of the observations so far as a litevlp-m request writes it ("Observation before
+step k: ..." for every earlier one, where a request shows the last --max-history, then "Current observation: ..."),
+with no image; the answer is the object's box in the current observation. A litevlp-m request lists every current
+object with its box, so a policy that names the right object has only to copy that box; this set teaches the copy.
 """
 
 from __future__ import annotations
