@@ -191,12 +191,12 @@ def request_from_row(row):
 
 @pytest.fixture(scope="module")
 def overfit(litevlp_m, tiny, hf_cache, tmp_path_factory):
-    """The tiny model trained for 100 steps on 4 real litevlp-m samples of 4-5 images (one batch). It repeats their
-    answers from step 80 on (measured; 160 steps on 8 samples took 4x the time)."""
+    """The tiny model trained for 100 steps on 2 real litevlp-m samples of 4-5 images (one batch). It then repeats
+    their answers; 60 steps were not enough (measured, stop 36). 100 steps on 4 samples took 34 s, these 22 s."""
     out = tmp_path_factory.mktemp("overfit") / "run"
     args = parse([
-        "--model", str(tiny), "--data", str(litevlp_m), "--output_dir", str(out), "--max_samples", "4",
-        "--max_steps", "100", "--per_device_train_batch_size", "4", "--learning_rate", "1e-2",
+        "--model", str(tiny), "--data", str(litevlp_m), "--output_dir", str(out), "--max_samples", "2",
+        "--max_steps", "100", "--per_device_train_batch_size", "2", "--learning_rate", "1e-2",
         "--logging_steps", "50", "--save_steps", "1000", "--cache_dir", hf_cache, "--use_cpu", "True",
         "--seed", "0",
     ])
@@ -204,17 +204,17 @@ def overfit(litevlp_m, tiny, hf_cache, tmp_path_factory):
     return out
 
 
-def test_overfit_four_samples_then_greedy_generation_reproduces_the_answers(overfit, rows, encoder, tiny):
+def test_overfit_two_samples_then_greedy_generation_reproduces_the_answers(overfit, rows, encoder, tiny):
     from litevlp_train.policy import make_policy
 
-    # MOC was at work: the four samples' batch loses image tokens (and trains their length embeddings).
+    # MOC was at work: the two samples' batch loses image tokens (and trains their length embeddings).
     batch = make_collator(load_model(tiny), encoder, moc.MOCConfig())(
-        [ConversationDataset(rows, encoder)[i] for i in range(4)]
+        [ConversationDataset(rows, encoder)[i] for i in range(2)]
     )
     assert 0 < int((~batch["moc_keep"]).sum()) < batch["moc_keep"].numel()
     assert (overfit / "model.safetensors").exists() and (overfit / "preprocessor_config.json").exists()
     policy = make_policy(str(overfit), device="cpu", seed=3)  # options that do not apply are ignored
-    for i in range(4):
+    for i in range(2):
         request = request_from_row(rows[i])
         _, answer = row_turns(rows[i])
         got = policy(request)
