@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import IO
 
-from converters.auxiliary import AUX_SETS
+from converters.auxiliary import AUX_SETS, SCENE_LOC
 from converters.retries import RETRY_SETS
 from litevlp_train.tiny import TOKENIZER_STYLES
 from vimagen.evaluation.summary import wilson  # Wilson 95 % interval, percent
@@ -52,8 +52,7 @@ TASK_GROUPS = {
                      "pick_in_order_then_restore", "sweep_without_exceeding"),
 }
 AUX_B_SETS = ("obj_loc", "obj_det", "act_pred", "fut_pred")
-SCENE_LOC_FORMAT = "scene-loc"  # vimagen's own auxiliary set (converters.auxiliary): a box read from the text
-SCENE_LOC_SETS = AUX_SETS[SCENE_LOC_FORMAT]
+SCENE_LOC_SETS = AUX_SETS[SCENE_LOC]  # vimagen's own auxiliary set (converters.auxiliary): a box read from the text
 MODEL_SIZE_OPTIONS = ("hidden", "layers", "heads", "image_size", "downsample_ratio")  # make-model's, by LearnOptions field
 HELD_OUT_SEED = 100_000  # train-partition seeds far from the training blocks (0 ...)
 
@@ -416,8 +415,8 @@ def convert(stages: Stages, o: LearnOptions, work: Path) -> list[Path]:
         stages.run("convert", ["vimagen", "convert", str(work / "episodes"), "--format", "aux-b", "--out",
                                str(data[-1]), "--workers", str(o.workers), *(["--mix"] if o.mixed else [])])
     if set(o.aux_sets) & set(SCENE_LOC_SETS):
-        data.append(work / SCENE_LOC_FORMAT)
-        stages.run("convert", ["vimagen", "convert", str(work / "episodes"), "--format", SCENE_LOC_FORMAT, "--out",
+        data.append(work / SCENE_LOC)
+        stages.run("convert", ["vimagen", "convert", str(work / "episodes"), "--format", SCENE_LOC, "--out",
                                str(data[-1]), "--workers", str(o.workers)])
     return data
 

@@ -32,12 +32,13 @@ from .episodes import EpisodeRecord
 from .samples import LITEVLP_CURRENT, LITEVLP_OBSERVATION, Sample, asset_image, asset_located, frame_image
 from .scenes import Located, locate, scene_text
 
+SCENE_LOC = "scene-loc"  # the format of vimagen's own scene_loc set
 AUX_SETS = {
     "aux-b": ("obj_det", "obj_loc", "act_pred", "fut_pred"),
     "aux-d": ("obj_det", "obj_loc", "act_pred", "fut_pred", "spa_rel", "tmp_rel"),
-    "scene-loc": ("scene_loc",),
+    SCENE_LOC: ("scene_loc",),
 }
-TEXT_ONLY_SETS = ("scene_loc",)  # sets whose samples hold no image
+TEXT_ONLY_SETS = AUX_SETS[SCENE_LOC]  # sets whose samples hold no image
 SPA_REL_ANSWER = (
     "{ego} is {lr} and {tb} from {ref} with 2d center distance (x,y) of <d>({dx:.3f}, {dy:.3f})</d> "
     "and euclidean center distance of <e>{dist:.3f}</e>."

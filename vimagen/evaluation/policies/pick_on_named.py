@@ -14,9 +14,9 @@ written), and every push (a spatula's answer names no object).
 
 Box centres are not the oracle's pick points: a ring, a frame or a letter may have no surface at its centre, and the
 front camera looks at the objects from the side, so a box centre read as a table point lies 1-2 cm from the
-object's centre. `pick-on-named:oracle` measures what picking at box centres itself loses: on the seven
-long-horizon tasks it succeeds in 82 of 140 L1 episodes (the oracle: see the same note) (docs/learning/
-long-horizon.md, stop 36). That is also the most a policy gets by copying its request's box.
+oracle's pick point. `pick-on-named:oracle` measures what picking at box centres itself loses: on the seven
+long-horizon tasks it succeeds in 82 of 140 L1 episodes, the oracle in 139 (docs/learning/pick-on-named.md, stop
+36). That is also about the most a policy gets by copying its request's box.
 """
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ class PickOnNamedPolicy:
 
     def __call__(self, request: Request) -> str:
         answer = self.inner(request)
-        return on_named(answer if isinstance(answer, str) else "", request)
+        return on_named(answer, request) if isinstance(answer, str) else answer  # the loop reads any other as SPEC's
 
     def close(self) -> None:
         close = getattr(self.inner, "close", None)
