@@ -39,6 +39,7 @@ AUX_SETS = {
     SCENE_LOC: ("scene_loc",),
 }
 TEXT_ONLY_SETS = AUX_SETS[SCENE_LOC]  # sets whose samples hold no image
+MIX_FORMATS = ("aux-b", "aux-d")  # LLaRA's auxiliary formats, which its 1:1 mix with D-inBC (--mix) is made of
 SPA_REL_ANSWER = (
     "{ego} is {lr} and {tb} from {ref} with 2d center distance (x,y) of <d>({dx:.3f}, {dy:.3f})</d> "
     "and euclidean center distance of <e>{dist:.3f}</e>."

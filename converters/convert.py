@@ -31,7 +31,7 @@ from vimagen.generation.manifest import differences
 from vimagen.recorder import file_sha256
 from vimagen.writers import TEMP_NAME, write_json_atomic
 
-from .auxiliary import AUX_SETS, aux_samples
+from .auxiliary import AUX_SETS, MIX_FORMATS, aux_samples
 from .episodes import ConvertError, DatasetError, check_actions, open_shard, read_episodes, shard_paths
 from .formats import ANSWER_MODES, D_INBC, IMAGE_ORDERS, INBC, LITEVLP_M, LITEVLP_S, MAIN_FORMATS, SINGLE_IMAGE_FORMATS
 from .meta import KIND, ConversionMeta, read_json  # noqa: F401  (KIND re-exported)
@@ -98,8 +98,9 @@ class ConvertOptions:
                 raise ConvertError(f"--max-history must be >= 0 (got {max_history})")
         elif image_order is not None or max_history is not None:
             raise ConvertError("--image-order and --max-history apply to --format litevlp-m only")
-        if self.mix and self.format not in AUX_SETS:
-            raise ConvertError("--mix applies to the auxiliary formats (aux-b, aux-d) only")
+        if self.mix and self.format not in MIX_FORMATS:
+            raise ConvertError(f"--mix is LLaRA's D-inBC mix and applies to its auxiliary formats "
+                               f"({', '.join(MIX_FORMATS)}) only")
         if self.format in AUX_SETS and self.answer != "multi" and not self.mix:
             raise ConvertError("--answer applies to the main formats (and to --mix) only")
         noise = self.noise

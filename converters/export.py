@@ -1,6 +1,7 @@
 """Exports of a conversion to the layouts trainers read.
 
-- llara: LLaRA's JSON list of {"id", "image": [paths], "conversations"} and the image files it names, relative
+- llara: LLaRA's JSON list of {"id", "image": [paths], "conversations"} ("image" left out of a text-only sample, as
+  LLaVA writes its text samples: its loader stacks the listed images) and the image files it names, relative
   to the export directory (LLaVA's --image_folder): "<episode>/rgb_front/<t>.jpg" for observations (JPEG, as
   VIMA stored its frames) and "<episode>/rgb_front/a_<name>.png" for prompt assets (PNG, as LLaRA unpacked
   them).
@@ -32,6 +33,7 @@ from vimagen.recorder import file_sha256
 from vimagen.writers import TEMP_NAME, atomic_dir, temp_glob
 
 from .episodes import ConvertError
+from .geometry import HEIGHT, WIDTH
 from .meta import KIND, ConversionMeta
 
 JPEG_QUALITY = 75  # PIL's default, with which VIMA saved its frames
@@ -129,6 +131,16 @@ def internvl_conversations(row: dict) -> list[dict]:
     return convs
 
 
+def internvl_images(paths: list[str]) -> dict:
+    """InternVL's image fields of a sample: one image with its size, several with their size lists, and none for a
+    text-only sample (scene_loc), which its loader then reads as pure text, as its own text samples are written."""
+    if not paths:
+        return {}
+    if len(paths) == 1:
+        return {"image": paths[0], "width": WIDTH, "height": HEIGHT}
+    return {"image": paths, "width_list": [WIDTH] * len(paths), "height_list": [HEIGHT] * len(paths)}
+
+
 def export_conversion(conv: str | Path, out: str | Path, target: str, relative: bool = False) -> int:
     """Export conversion `conv` to directory `out` (must not exist) as `target`; returns the sample count.
     `relative`: internvl's meta paths relative to the meta file (default: absolute, where `out` will be)."""
@@ -157,18 +169,10 @@ def export_conversion(conv: str | Path, out: str | Path, target: str, relative: 
                         write_file(images_dir / im["path"], image_file_bytes(im["bytes"], im["path"]))
                         written.add(im["path"])
                 if target == "llara":
-                    entry = {"id": row["id"], "image": paths, "conversations": row["conversations"]}
+                    entry = {"id": row["id"], **({"image": paths} if paths else {}), "conversations": row["conversations"]}
                     f.write((",\n" if n else "") + json.dumps(entry))
                 else:
-                    entry = {
-                        "id": row["id"],
-                        "image": paths[0] if len(paths) == 1 else paths,
-                        "conversations": internvl_conversations(row),
-                    }
-                    if len(paths) == 1:
-                        entry.update(width=256, height=128)
-                    else:
-                        entry.update(width_list=[256] * len(paths), height_list=[128] * len(paths))
+                    entry = {"id": row["id"], **internvl_images(paths), "conversations": internvl_conversations(row)}
                     f.write(json.dumps(entry) + "\n")
                 n += 1
             if target == "llara":

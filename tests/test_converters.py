@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from converters.auxiliary import aux_samples
 from converters.convert import ConvertOptions, convert_dataset
-from converters.episodes import AssetRecord, EpisodeRecord, ObjectName, View
+from converters.episodes import AssetRecord, ConvertError, EpisodeRecord, ObjectName, View
 from converters.geometry import box_numbers, box_text, image_to_position, position_to_image
 from converters.parse import AnswerError, answer_actions, first_action, parse_answer
 from converters.samples import main_samples
@@ -422,6 +422,27 @@ def test_resume_converts_only_missing_shards_and_leaves_no_partial_files(small_d
     again = convert_dataset(small_dataset, out, ConvertOptions("d-inbc"), workers=1)
     assert again["samples"] == meta["samples"] and first.read_bytes() == before
     assert not [p for p in out.iterdir() if ".tmp-" in p.name]
+
+
+def test_text_only_samples_are_exported_without_images(small_dataset, tmp_path):
+    """scene_loc's samples have no image: LLaVA's loader stacks the images a sample lists (an empty list fails) and
+    InternVL reads a sample without one as pure text, so both exports leave the image fields out, as their own text
+    samples are written (image samples keep theirs: test_exports_llara_internvl_and_vima). scene-loc is not one of
+    LLaRA's sets, so its conversion refuses LLaRA's --mix."""
+    conv = tmp_path / "scene-loc"
+    meta = convert_dataset(small_dataset, conv, ConvertOptions("scene-loc"), workers=1)
+    runner = CliRunner()
+    for target in ("llara", "internvl"):
+        result = runner.invoke(app, ["export", str(conv), "--format", target, "--out", str(tmp_path / target)])
+        assert result.exit_code == 0, result.output
+    llara = json.loads((tmp_path / "llara" / "scene-loc.json").read_text())
+    internvl = [json.loads(x) for x in (tmp_path / "internvl" / "vimagen_scene-loc.jsonl").read_text().splitlines()]
+    assert len(llara) == len(internvl) == meta["samples"] > 0
+    assert all(set(e) == {"id", "conversations"} and e["id"].startswith("scene_loc/") for e in llara + internvl)
+    assert "<image" not in json.dumps(llara + internvl)
+    assert not (tmp_path / "internvl" / "images").exists() or not any((tmp_path / "internvl" / "images").iterdir())
+    with pytest.raises(ConvertError, match="--mix is LLaRA's D-inBC mix and applies to its auxiliary formats"):
+        ConvertOptions("scene-loc", mix=True).resolved()
 
 
 def test_exports_llara_internvl_and_vima(small_dataset, converted, tmp_path):
