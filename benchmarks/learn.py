@@ -119,6 +119,10 @@ class LearnOptions:
     """Training steps at most."""
     train_minutes: float = 90.0
     """Training stops at this wall-clock budget even before --max-steps."""
+    fit_schedule: bool = False
+    """End the learning-rate schedule at the step the --train-minutes budget is projected to end at, where that
+    comes before --max-steps (`litevlp-train train --fit_schedule_to_budget`): the cosine decays in full however fast
+    the machine is."""
     eval_every: int = 2500
     """Measure every N training steps (held-out and closed-loop figures)."""
     loop_episodes: int = 2
@@ -472,6 +476,8 @@ def trainer_options(o: LearnOptions, work: Path) -> list[str]:
         argv += ["--train_sampling_strategy", "group_by_length"]
     if o.image_cache_mb:
         argv += ["--image_cache_mb", str(o.image_cache_mb)]
+    if o.fit_schedule:
+        argv += ["--fit_schedule_to_budget", "True"]
     return argv
 
 

@@ -169,7 +169,8 @@ def export_conversion(conv: str | Path, out: str | Path, target: str, relative: 
                         write_file(images_dir / im["path"], image_file_bytes(im["bytes"], im["path"]))
                         written.add(im["path"])
                 if target == "llara":
-                    entry = {"id": row["id"], **({"image": paths} if paths else {}), "conversations": row["conversations"]}
+                    images = {"image": paths} if paths else {}
+                    entry = {"id": row["id"], **images, "conversations": row["conversations"]}
                     f.write((",\n" if n else "") + json.dumps(entry))
                 else:
                     entry = {"id": row["id"], **internvl_images(paths), "conversations": internvl_conversations(row)}

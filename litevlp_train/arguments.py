@@ -105,12 +105,18 @@ class EvalArguments:
     time_budget_minutes: float | None = field(
         default=None, metadata={"help": "Stop training after this many minutes (the final model is written)."}
     )
+    fit_schedule_to_budget: bool = field(default=False, metadata={
+        "help": "With --time_budget_minutes: end the learning-rate schedule at the step the budget is projected to "
+                "end at (projected from the step rate, again each tenth of the budget), where --max_steps lies "
+                "beyond it, and stop there; the schedule then decays in full however fast this machine is."})
 
     def __post_init__(self):
         if self.eval_every < 0 or self.eval_episodes < 1 or self.held_out_samples < 1:
             raise UsageError("--eval_every must be >= 0, --eval_episodes and --held_out_samples >= 1")
         if self.time_budget_minutes is not None and not 0 < self.time_budget_minutes < 1e6:
             raise UsageError(f"--time_budget_minutes must be a positive number (got {self.time_budget_minutes})")
+        if self.fit_schedule_to_budget and self.time_budget_minutes is None:
+            raise UsageError("--fit_schedule_to_budget fits the schedule to --time_budget_minutes; give both")
 
     @property
     def tasks(self) -> list[str]:
@@ -156,6 +162,8 @@ class RunArguments(NamedTuple):
 
 
 CONCERNS = (ModelArguments, DataArguments, LiteVLPTrainingArguments, EvalArguments)
+# transformers' schedules whose decay ends at a step (their num_training_steps), which --fit_schedule_to_budget moves
+FITTED_SCHEDULES = ("linear", "cosine", "cosine_with_restarts", "polynomial", "cosine_with_min_lr")
 
 
 def parse(argv: list[str]) -> RunArguments:
@@ -173,7 +181,11 @@ def parse(argv: list[str]) -> RunArguments:
     if unknown:
         raise UsageError(f"unknown option(s) {' '.join(unknown)}: neither litevlp-train's nor a TrainingArguments "
                          "option; see litevlp-train train --help")
-    return RunArguments(*parsed)
+    args = RunArguments(*parsed)
+    if args.eval.fit_schedule_to_budget and args.training.lr_scheduler_type not in FITTED_SCHEDULES:
+        raise UsageError(f"--fit_schedule_to_budget needs a schedule that decays to an end step (one of "
+                         f"{', '.join(FITTED_SCHEDULES)}; got --lr_scheduler_type {args.training.lr_scheduler_type})")
+    return args
 
 
 def help_text(prog: str = "litevlp-train train") -> str:

@@ -18,6 +18,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -237,62 +238,125 @@ class TimeBudget(TrainerCallback, ExportableState):
 
     A budget that ends before --max_steps also cuts the learning-rate schedule short (the cosine has not decayed), so
     once PROJECT_AFTER of the budget has passed the step rate so far is projected to the budget's end, and a line says
-    so when it falls short; the line at the stop says how much of the schedule ran."""
+    so when it falls short; the line at the stop says how much of the schedule ran.
+
+    With `fit` (--fit_schedule_to_budget) the schedule is made to end there instead: its horizon (the
+    `num_training_steps` of transformers' schedules) becomes the projected last step, the projection is made again
+    each REFIT_EVERY of the budget (the closed-loop checks slow the rate down), and training stops at the horizon.
+    The horizon is kept in the checkpoints too, so a resumed run goes on with the schedule it had."""
 
     PROJECT_AFTER = 0.05  # share of the budget (left at the start) after which the step rate is projected, once
+    REFIT_EVERY = 0.10  # with fit: share of the budget after which the projection (and the horizon) is made again
     MIN_STEPS = 10  # steps of this process before a projection
 
-    def __init__(self, minutes: float, spent: float = 0.0):
+    def __init__(self, minutes: float, spent: float = 0.0, fit: bool = False):
         self.seconds = minutes * 60
         self.spent = spent  # seconds of training before this process began (read from the resumed checkpoint)
+        self.fit = fit
+        self.horizon: int | None = None  # with fit: the step the schedule ends at, once fitted
         self.t0 = None
         self.first_step = 0
         self.projected: int | None = None  # the projected last step, once made
+        self.refit_at = math.inf  # with fit: the elapsed seconds of the next projection
+
+    @classmethod
+    def saved(cls, stateful_callbacks: dict) -> dict | None:
+        """A saved trainer state's budget attributes (None where the run had no budget)."""
+        saved = stateful_callbacks.get(cls.__name__)
+        saved = saved[0] if isinstance(saved, list) else saved
+        return saved.get("attributes", {}) if saved else None
 
     @classmethod
     def spent_in(cls, stateful_callbacks: dict) -> float | None:
         """The seconds a saved trainer state's budget had spent (None where the run had no budget)."""
-        saved = stateful_callbacks.get(cls.__name__)
-        saved = saved[0] if isinstance(saved, list) else saved
-        return float(saved.get("attributes", {}).get("spent", 0.0)) if saved else None
+        saved = cls.saved(stateful_callbacks)
+        return float(saved.get("spent", 0.0)) if saved is not None else None
 
-    def on_train_begin(self, args, state, control, **kwargs):
-        self.spent = self.spent_in(state.stateful_callbacks) or 0.0  # the checkpoint's clock when resuming
+    def on_train_begin(self, args, state, control, lr_scheduler=None, **kwargs):
+        saved = self.saved(state.stateful_callbacks) or {}
+        self.spent = float(saved.get("spent", 0.0))  # the checkpoint's clock when resuming
         self.first_step = state.global_step
         self.t0 = time.perf_counter()
+        if self.fit:
+            if schedule_horizon(lr_scheduler) is None:
+                raise RuntimeError(f"--fit_schedule_to_budget: the {args.lr_scheduler_type} schedule has no "
+                                   "horizon (arguments.FITTED_SCHEDULES lists those that have one)")
+            if saved.get("horizon"):
+                self.horizon = int(saved["horizon"])
+                set_schedule_horizon(lr_scheduler, self.horizon)
 
     def elapsed(self) -> float:
         return self.spent + (time.perf_counter() - self.t0 if self.t0 is not None else 0.0)
 
     def state(self) -> dict:
-        return {"args": {"minutes": self.seconds / 60}, "attributes": {"spent": self.elapsed()}}
+        return {"args": {"minutes": self.seconds / 60, "fit": self.fit},
+                "attributes": {"spent": self.elapsed(), "horizon": self.horizon}}
 
-    def on_step_end(self, args, state, control, **kwargs):
+    def on_step_end(self, args, state, control, lr_scheduler=None, **kwargs):
         if self.t0 is None:
             return
         elapsed = self.elapsed()
-        if self.projected is None:
-            self._project(state, elapsed)
-        if elapsed > self.seconds:
+        if self.projected is None or elapsed >= self.refit_at:
+            self._project(state, elapsed, lr_scheduler)
+        at_horizon = self.horizon is not None and state.global_step >= self.horizon
+        if elapsed > self.seconds or at_horizon:
             control.should_training_stop = True
             control.should_save = True
-            if state.max_steps and state.global_step < state.max_steps and state.is_world_process_zero:
+            if not state.is_world_process_zero:
+                return
+            if at_horizon:
+                log_console().print(f"time budget: the schedule fitted to the budget ended at step "
+                                    f"{state.global_step:,} after {elapsed / 60:.1f} of {self.seconds / 60:g} minutes "
+                                    f"(--max_steps {state.max_steps:,})", highlight=False, markup=False)
+            elif state.max_steps and state.global_step < state.max_steps:
                 log_console().print(f"time budget: {self.seconds / 60:g} minutes spent at step {state.global_step:,} "
                                     f"of --max_steps {state.max_steps:,} ({100 * state.global_step / state.max_steps:.0f}"
                                     " % of the schedule)", highlight=False, markup=False)
 
-    def _project(self, state, elapsed: float) -> None:
+    def _project(self, state, elapsed: float, lr_scheduler) -> None:
         ran, seconds = state.global_step - self.first_step, elapsed - self.spent
-        if ran < self.MIN_STEPS or seconds < self.PROJECT_AFTER * (self.seconds - self.spent) or not state.max_steps:
+        if (ran < self.MIN_STEPS or seconds < self.PROJECT_AFTER * (self.seconds - self.spent) or not state.max_steps
+                or elapsed >= self.seconds):
             return
         per_step = seconds / ran
+        first = self.projected is None
         self.projected = min(state.max_steps, state.global_step + round(max(0.0, self.seconds - elapsed) / per_step))
-        if self.projected < state.max_steps and state.is_world_process_zero:
-            log_console().print(
-                f"time budget: at {per_step:.2f} s a step the {self.seconds / 60:g}-minute budget ends at about step "
-                f"{self.projected:,} of --max_steps {state.max_steps:,} ({100 * self.projected / state.max_steps:.0f} "
-                "% of the schedule, its learning rate not yet decayed); lower --max_steps to about that or raise "
-                "--time_budget_minutes", highlight=False, markup=False)
+        if self.fit:
+            self.refit_at = elapsed + self.REFIT_EVERY * self.seconds
+            self.horizon = max(self.projected, state.global_step + 1)
+            set_schedule_horizon(lr_scheduler, self.horizon)
+        if self.projected >= state.max_steps or not state.is_world_process_zero or not (first or self.fit):
+            return
+        then = ("the learning-rate schedule now ends there (--fit_schedule_to_budget)" if self.fit else
+                "its learning rate not yet decayed); lower --max_steps to about that or raise --time_budget_minutes")
+        log_console().print(
+            f"time budget: at {per_step:.2f} s a step the {self.seconds / 60:g}-minute budget ends at about step "
+            f"{self.projected:,} of --max_steps {state.max_steps:,} ({100 * self.projected / state.max_steps:.0f} "
+            f"% of the schedule{'); ' if self.fit else ', '}{then}", highlight=False, markup=False)
+
+
+def _schedule_lambdas(lr_scheduler) -> list | None:
+    """The per-group learning-rate functions of a transformers schedule (a LambdaLR, or one wrapped by accelerate),
+    where each is a partial with a horizon (`num_training_steps`); None otherwise."""
+    inner = getattr(lr_scheduler, "scheduler", lr_scheduler)
+    fns = getattr(inner, "lr_lambdas", None)
+    if not fns or not all(isinstance(f, partial) and "num_training_steps" in f.keywords for f in fns):
+        return None
+    return fns
+
+
+def schedule_horizon(lr_scheduler) -> int | None:
+    """The step a transformers schedule decays to its end at, or None for one without (constant)."""
+    fns = _schedule_lambdas(lr_scheduler)
+    return int(fns[0].keywords["num_training_steps"]) if fns else None
+
+
+def set_schedule_horizon(lr_scheduler, horizon: int) -> None:
+    """Make a transformers schedule end at `horizon`: the same function with its `num_training_steps` replaced (the
+    warm-up stays); the scheduler's next step takes it."""
+    fns = _schedule_lambdas(lr_scheduler)
+    inner = getattr(lr_scheduler, "scheduler", lr_scheduler)
+    inner.lr_lambdas = [partial(f.func, *f.args, **{**f.keywords, "num_training_steps": horizon}) for f in fns]
 
 
 def log_console():

@@ -38,7 +38,8 @@ def train(ctx: typer.Context):
 
     try:
         args = parse(ctx.args)
-        output = claim_output(args.model, args.data, args.training)  # its own inputs, others' files, other options
+        # its own inputs, others' files, other options
+        output = claim_output(args.model, args.data, args.training, args.eval.fit_schedule_to_budget)
         if output.complete:
             return console.print(f"{output.path} already holds the final model of this run; nothing to do")
         final = run(*args)

@@ -46,12 +46,15 @@ class RunOutput:
     complete: bool = False
 
 
-def run_options(model_args, data_args, training_args) -> dict:
-    """Every option that decides the trained model, paths resolved."""
+def run_options(model_args, data_args, training_args, fit_schedule: bool = False) -> dict:
+    """Every option that decides the trained model, paths resolved. `fit_schedule` (--fit_schedule_to_budget) is
+    recorded only when on, so runs recorded before it resume."""
     model = {**asdict(model_args), "model": str(real_path(Path(model_args.model), "--model"))}
     data = {**asdict(data_args), "data": [str(real_path(Path(d), "--data")) for d in data_args.data]}
     data.pop("cache_dir", None)
     training = {name: getattr(training_args, name) for name in RESULT_FIELDS if hasattr(training_args, name)}
+    if fit_schedule:
+        training["fit_schedule_to_budget"] = True
     return json.loads(json.dumps({"model": model, "data": data, "training": training}, default=str))
 
 
@@ -80,7 +83,7 @@ def _main_process() -> bool:
     return int(os.environ.get("RANK", "0")) == 0
 
 
-def claim_output(model_args, data_args, training_args) -> RunOutput:
+def claim_output(model_args, data_args, training_args, fit_schedule: bool = False) -> RunOutput:
     """Check --out against the rules above (UsageError, one line) and record this run's options in it."""
     from .data import conversation_shards
     from .model import check_native
@@ -91,7 +94,7 @@ def claim_output(model_args, data_args, training_args) -> RunOutput:
     out = Path(training_args.output_dir)
     check_out_path(out)
     check_apart(out, _inputs(model_args, data_args))
-    options = run_options(model_args, data_args, training_args)
+    options = run_options(model_args, data_args, training_args, fit_schedule)
     entries = sorted(out.iterdir()) if out.is_dir() else []
     record = out / RUN_FILE
     old = None

@@ -253,7 +253,7 @@ def train(model_args: ModelArguments, data_args: DataArguments, training_args: T
     if during is not None:
         trainer.add_callback(during.attach(trainer))
     if eval_args.time_budget_minutes is not None:
-        trainer.add_callback(TimeBudget(eval_args.time_budget_minutes))
+        trainer.add_callback(TimeBudget(eval_args.time_budget_minutes, fit=eval_args.fit_schedule_to_budget))
     trainer.train(resume_from_checkpoint=last_checkpoint(out))
     save_final(trainer, encoder, out)
     return out

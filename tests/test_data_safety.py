@@ -129,6 +129,9 @@ def test_a_finished_run_is_kept_and_other_options_are_refused(tiny, conversion, 
     other = train("--moc-scope", "observations", data=conversion, model=tiny, out=out)
     line = one_line(other, 2, "other options", "moc_scope")
     assert "observations" in line
+    fitted = train("--time_budget_minutes", "60", "--fit_schedule_to_budget", "True", data=conversion, model=tiny,
+                   out=out)  # the fitted schedule decides the weights: a run made without it is another run
+    one_line(fitted, 2, "other options", "fit_schedule_to_budget")
     again = train(data=conversion, model=tiny, out=out)
     assert again.exit_code == 0 and "nothing to do" in again.output, again.output
     assert listing(out) == before  # neither run touched the finished model

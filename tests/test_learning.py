@@ -152,7 +152,7 @@ def test_a_resumed_run_keeps_the_time_budget_it_was_given(model, d_inbc, tmp_pat
                   "--max_steps", "2", "--per_device_train_batch_size", "2", "--save_steps", "2",
                   "--use_cpu", "True", "--time_budget_minutes", "60"]))
     saved = json.loads((out / "checkpoint-2" / "trainer_state.json").read_text())["stateful_callbacks"]["TimeBudget"]
-    assert saved["args"] == {"minutes": 60} and 0 < saved["attributes"]["spent"] < 600
+    assert saved["args"] == {"minutes": 60, "fit": False} and 0 < saved["attributes"]["spent"] < 600
 
     state = TrainerState.load_from_json(str(out / "checkpoint-2" / "trainer_state.json"))  # what a resume reads
     state.stateful_callbacks["TimeBudget"]["attributes"]["spent"] = 60 * 60 - 0.5  # half a second of budget left
@@ -193,6 +193,87 @@ def test_a_budget_that_ends_before_max_steps_says_so_once(capsys):
     assert "at 2.00 s a step the 10-minute budget ends at about step 300 of --max_steps 1,000 (30 %" in short
     assert "10 minutes spent at step 300 of --max_steps 1,000 (30 % of the schedule)" in short
     assert run(250) == ""
+
+
+def test_a_schedule_fitted_to_the_budget_decays_in_full_by_the_budget_s_end(capsys):
+    """--fit_schedule_to_budget: a 10-minute budget at 2 s a step ends near step 300 of 1,000, so the cosine is made
+    to end there and training stops at its end, with the learning rate decayed. The steps slow down to 3 s after step
+    100 (as closed-loop checks slow a run): the projection made again each tenth of the budget moves the end in, and
+    the run still stops inside the budget. A resume takes the saved end."""
+    import torch
+    from transformers import TrainerControl, TrainerState, get_cosine_schedule_with_warmup
+
+    from litevlp_train.callbacks import TimeBudget, schedule_horizon
+
+    def scheduler():
+        optimizer = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=1.0)
+        return get_cosine_schedule_with_warmup(optimizer, num_warmup_steps=30, num_training_steps=1000)
+
+    budget, control, sched = TimeBudget(10, fit=True), TrainerControl(), scheduler()
+    state = TrainerState(max_steps=1000, global_step=0)
+    budget.on_train_begin(None, state, control, lr_scheduler=sched)
+    horizons = []
+    while not control.should_training_stop:
+        state.global_step += 1
+        sched.optimizer.step()
+        sched.step()
+        budget.t0 -= 2.0 if state.global_step <= 100 else 3.0
+        budget.on_step_end(None, state, control, lr_scheduler=sched)
+        horizons.append(budget.horizon)
+    out = capsys.readouterr().out
+    assert horizons[13] is None and horizons[14] == 300  # the first projection: step 15, 5 % of the budget (30 s)
+    # the end moved in (from 300); the budget (600 s, at step 234) stops the run a step before it
+    assert 200 < state.global_step < budget.horizon <= state.global_step + 2 and budget.elapsed() <= 603
+    assert sched.get_last_lr()[0] < 1e-3  # the schedule ran to its end: the learning rate decayed
+    assert schedule_horizon(sched) == budget.horizon and len({h for h in horizons if h}) > 2
+    assert "(30 % of the schedule); the learning-rate schedule now ends there (--fit_schedule_to_budget)" in out
+    saved = budget.state()
+    assert saved["args"]["fit"] and saved["attributes"]["horizon"] == budget.horizon
+
+    resumed, fresh = TimeBudget(10, fit=True), scheduler()
+    resumed.on_train_begin(None, TrainerState(stateful_callbacks={"TimeBudget": saved}), TrainerControl(),
+                           lr_scheduler=fresh)
+    assert schedule_horizon(fresh) == budget.horizon and resumed.spent == saved["attributes"]["spent"]
+    # at the end of a fitted schedule training stops, and says so (a run resumed there with budget left)
+    ending = TimeBudget(10, fit=True)
+    at_end = TrainerState(max_steps=1000, global_step=budget.horizon, stateful_callbacks={"TimeBudget": {
+        **saved, "attributes": {**saved["attributes"], "spent": 300.0}}})
+    stop = TrainerControl()
+    ending.on_train_begin(None, at_end, stop, lr_scheduler=scheduler())
+    ending.on_step_end(None, at_end, stop, lr_scheduler=fresh)
+    assert stop.should_training_stop and stop.should_save
+    assert f"the schedule fitted to the budget ended at step {budget.horizon:,}" in capsys.readouterr().out
+    unfitted = scheduler()
+    TimeBudget(10).on_train_begin(None, TrainerState(stateful_callbacks={"TimeBudget": saved}), TrainerControl(),
+                                  lr_scheduler=unfitted)
+    assert schedule_horizon(unfitted) == 1000  # without --fit_schedule_to_budget the schedule is the one asked for
+
+
+def test_a_trainer_run_fits_its_cosine_to_a_short_budget(model, d_inbc, tmp_path):
+    """The Trainer's own schedule is the one fitted: in a 4-second budget with room for far fewer than 100,000 steps,
+    the run ends at the fitted end, recorded in its checkpoint, with a learning rate below the unfitted cosine's."""
+    import math
+
+    out = tmp_path / "fitted"
+    train(*parse(["--model", str(model), "--data", str(d_inbc), "--output_dir", str(out), "--moc", "False",
+                  "--max_steps", "100000", "--per_device_train_batch_size", "2", "--save_steps", "100000",
+                  "--logging_steps", "1", "--warmup_steps", "0", "--learning_rate", "1e-3", "--use_cpu", "True",
+                  "--time_budget_minutes", str(4 / 60), "--fit_schedule_to_budget", "True"]))
+    state = json.loads((out / "trainer_state.json").read_text())
+    horizon = state["stateful_callbacks"]["TimeBudget"]["attributes"]["horizon"]
+    step, lr = state["global_step"], [h["learning_rate"] for h in state["log_history"] if "learning_rate" in h][-1]
+    assert 10 <= step <= horizon < 100_000
+    assert lr < 0.9 * 1e-3 * 0.5 * (1 + math.cos(math.pi * step / 100_000))
+
+
+@pytest.mark.parametrize("argv, why", [
+    (["--fit_schedule_to_budget", "True"], "give both"),
+    (["--fit_schedule_to_budget", "True", "--time_budget_minutes", "5", "--lr_scheduler_type", "constant"],
+     "needs a schedule that decays to an end step"),
+])
+def test_fitting_the_schedule_needs_a_budget_and_a_schedule_with_an_end(argv, why, model, d_inbc, tmp_path):
+    with pytest.raises(UsageError, match=why):
+        parse(["--model", str(model), "--data", str(d_inbc), "--output_dir", str(tmp_path / "run"), *argv])
 
 
 def test_unknown_set_and_bad_eval_options_are_refused(model, d_inbc, tmp_path):
@@ -341,12 +422,13 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
     ran: list[list[str]] = []
     work = tmp_path / "plan"
     learn.main(["--work", str(work), "--tasks", "long-horizon", "--format", "litevlp-m", "--no-moc",
-                "--image-cache-mb", "512", "--eval-partitions", "L1,L3"], runner=lambda argv, log: ran.append(argv) or 0)
+                "--image-cache-mb", "512", "--eval-partitions", "L1,L3", "--fit-schedule"],
+               runner=lambda argv, log: ran.append(argv) or 0)
     seven = ("rearrange,rearrange_then_restore,follow_order,same_shape,manipulate_old_neighbor,"
              "pick_in_order_then_restore,sweep_without_exceeding")
     assert ran[0][:4] == ["vimagen", "generate", "--tasks", seven] and ran[0][5] == str(7 * 1000)
     train = " ".join(next(a for a in ran if a[1] == "train"))
-    assert "--no-moc" in train and "--image_cache_mb 512.0" in train
+    assert "--no-moc" in train and "--image_cache_mb 512.0" in train and "--fit_schedule_to_budget True" in train
     report = (work / "report.md").read_text()
     assert f"Tasks: long-horizon = {seven.replace(',', ', ')}." in report and "litevlp-m, MOC off" in report
     assert all(report.count(f"| {task} | 0.0 (n=0) |") == 2 for task in seven.split(","))  # a row per task, partition
