@@ -250,7 +250,7 @@ def test_a_schedule_fitted_to_the_budget_decays_in_full_by_the_budget_s_end(caps
 
 
 def test_a_trainer_run_fits_its_cosine_to_a_short_budget(model, d_inbc, tmp_path):
-    """The Trainer's own schedule is the one fitted: in a 4-second budget with room for far fewer than 100,000 steps,
+    """The Trainer's own schedule is the one fitted: in a 3-second budget with room for far fewer than 100,000 steps,
     the run ends at the fitted end, recorded in its checkpoint, with a learning rate below the unfitted cosine's."""
     import math
 
@@ -258,7 +258,7 @@ def test_a_trainer_run_fits_its_cosine_to_a_short_budget(model, d_inbc, tmp_path
     train(*parse(["--model", str(model), "--data", str(d_inbc), "--output_dir", str(out), "--moc", "False",
                   "--max_steps", "100000", "--per_device_train_batch_size", "2", "--save_steps", "100000",
                   "--logging_steps", "1", "--warmup_steps", "0", "--learning_rate", "1e-3", "--use_cpu", "True",
-                  "--time_budget_minutes", str(4 / 60), "--fit_schedule_to_budget", "True"]))
+                  "--time_budget_minutes", str(3 / 60), "--fit_schedule_to_budget", "True"]))
     state = json.loads((out / "trainer_state.json").read_text())
     horizon = state["stateful_callbacks"]["TimeBudget"]["attributes"]["horizon"]
     step, lr = state["global_step"], [h["learning_rate"] for h in state["log_history"] if "learning_rate" in h][-1]
