@@ -274,7 +274,7 @@ class TimeBudget(TrainerCallback, ExportableState):
 
     def on_train_begin(self, args, state, control, lr_scheduler=None, **kwargs):
         saved = self.saved(state.stateful_callbacks) or {}
-        self.spent = float(saved.get("spent", 0.0))  # the checkpoint's clock when resuming
+        self.spent = self.spent_in(state.stateful_callbacks) or 0.0  # the checkpoint's clock when resuming
         self.first_step = state.global_step
         self.t0 = time.perf_counter()
         if self.fit:
@@ -327,36 +327,36 @@ class TimeBudget(TrainerCallback, ExportableState):
             set_schedule_horizon(lr_scheduler, self.horizon)
         if self.projected >= state.max_steps or not state.is_world_process_zero or not (first or self.fit):
             return
-        then = ("the learning-rate schedule now ends there (--fit_schedule_to_budget)" if self.fit else
-                "its learning rate not yet decayed); lower --max_steps to about that or raise --time_budget_minutes")
+        then = ("); the learning-rate schedule now ends there (--fit_schedule_to_budget)" if self.fit else
+                ", its learning rate not yet decayed); lower --max_steps to about that or raise --time_budget_minutes")
         log_console().print(
             f"time budget: at {per_step:.2f} s a step the {self.seconds / 60:g}-minute budget ends at about step "
             f"{self.projected:,} of --max_steps {state.max_steps:,} ({100 * self.projected / state.max_steps:.0f} "
-            f"% of the schedule{'); ' if self.fit else ', '}{then}", highlight=False, markup=False)
+            f"% of the schedule{then}", highlight=False, markup=False)
 
 
-def _schedule_lambdas(lr_scheduler) -> list | None:
-    """The per-group learning-rate functions of a transformers schedule (a LambdaLR, or one wrapped by accelerate),
-    where each is a partial with a horizon (`num_training_steps`); None otherwise."""
+def _fittable(lr_scheduler):
+    """The LambdaLR of a transformers schedule (itself, or the one accelerate wraps) whose per-group learning-rate
+    functions each are a partial with a horizon (`num_training_steps`); None otherwise."""
     inner = getattr(lr_scheduler, "scheduler", lr_scheduler)
     fns = getattr(inner, "lr_lambdas", None)
     if not fns or not all(isinstance(f, partial) and "num_training_steps" in f.keywords for f in fns):
         return None
-    return fns
+    return inner
 
 
 def schedule_horizon(lr_scheduler) -> int | None:
     """The step a transformers schedule decays to its end at, or None for one without (constant)."""
-    fns = _schedule_lambdas(lr_scheduler)
-    return int(fns[0].keywords["num_training_steps"]) if fns else None
+    inner = _fittable(lr_scheduler)
+    return int(inner.lr_lambdas[0].keywords["num_training_steps"]) if inner is not None else None
 
 
 def set_schedule_horizon(lr_scheduler, horizon: int) -> None:
     """Make a transformers schedule end at `horizon`: the same function with its `num_training_steps` replaced (the
     warm-up stays); the scheduler's next step takes it."""
-    fns = _schedule_lambdas(lr_scheduler)
-    inner = getattr(lr_scheduler, "scheduler", lr_scheduler)
-    inner.lr_lambdas = [partial(f.func, *f.args, **{**f.keywords, "num_training_steps": horizon}) for f in fns]
+    inner = _fittable(lr_scheduler)
+    inner.lr_lambdas = [partial(f.func, *f.args, **{**f.keywords, "num_training_steps": horizon})
+                        for f in inner.lr_lambdas]
 
 
 def log_console():
