@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import IO
 
 from converters.auxiliary import AUX_SETS, SCENE_LOC
+from converters.formats import ANSWER_MODES
 from converters.retries import RETRY_SETS
 from litevlp_train.tiny import TOKENIZER_STYLES
 from vimagen.evaluation.summary import wilson  # Wilson 95 % interval, percent
@@ -87,6 +88,12 @@ class LearnOptions:
     the format's set alone)."""
     retry_misses: int = 1
     """Retry samples with 1 .. this many misses in the history (`vimagen convert --retry-misses`)."""
+    answer: str = field(default="multi", metadata={"choices": ANSWER_MODES})
+    """The answers trained on (`vimagen convert --answer`): every remaining action (LLaRA's default) or the next
+    one, the only one the closed loop executes."""
+    max_history: int | None = None
+    """litevlp-m: at most this many earlier observations as images (`vimagen convert --max-history`; default: the
+    converter's, 4). The evaluations ask as the checkpoint was trained."""
     moc: bool | None = None
     """Multi-observation compression (default: on for litevlp-m, off for d-inbc's one image)."""
     init_from: Path | None = None
@@ -181,6 +188,16 @@ class LearnOptions:
         return [s for s in self.sets.split(",") if s] + ([RETRY_SETS[self.format]] if self.retry_samples else [])
 
     @property
+    def layout_args(self) -> list[str]:
+        """litevlp-m's layout option of `vimagen convert` and `vimagen eval`, where given."""
+        return [] if self.max_history is None else ["--max-history", str(self.max_history)]
+
+    @property
+    def answer_args(self) -> list[str]:
+        """The main conversions' --answer, where not the default."""
+        return [] if self.answer == "multi" else ["--answer", self.answer]
+
+    @property
     def uses_moc(self) -> bool:
         return self.format == "litevlp-m" if self.moc is None else self.moc
 
@@ -200,6 +217,10 @@ class LearnOptions:
         if self.mix and self.needs_aux_b and self.retry_samples:
             sys.exit("learn: retry samples (on by default) and --mix do not go together: the mix's D-inBC samples "
                      "have no retries; add --no-retry-samples to train on the mix")
+        if self.max_history is not None and self.format != "litevlp-m":
+            sys.exit(f"learn: --max-history applies to --format litevlp-m only (got --format {self.format})")
+        if self.max_history is not None and self.max_history < 0:
+            sys.exit(f"learn: --max-history must be >= 0 (got {self.max_history})")
         if self.retry_misses < 1:
             sys.exit(f"learn: --retry-misses must be >= 1 (got {self.retry_misses})")
         if not self.task_names:
@@ -355,6 +376,8 @@ def final_figures(o: LearnOptions, work: Path) -> dict[str, dict[str, dict]]:
 
 def report(o: LearnOptions, stages: Stages, work: Path, figures: dict[str, dict[str, dict]]) -> str:
     layout = "" if o.format == "d-inbc" and not o.uses_moc else f"{o.format}, MOC {'on' if o.uses_moc else 'off'}, "
+    layout += "" if o.max_history is None else f"history {o.max_history}, "
+    layout += "" if o.answer == "multi" else f"{o.answer} answers, "
     misses = f" (1-{o.retry_misses} misses)" if o.retry_misses > 1 else ""
     start = o.preset if o.init_from is None else f"from {o.init_from}"
     lines = [f"# Learning loop ({layout}{start}, {o.episodes_per_task} episodes per task, sets {o.sets}"
@@ -404,7 +427,7 @@ def convert(stages: Stages, o: LearnOptions, work: Path) -> list[Path]:
     """The conversions trained on (the format's set, with its retry samples, and aux-b or aux-b's mix) and the
     held-out one; returns the directories trained on."""
     main_set = work / o.main_set
-    fmt = ["--format", o.format]
+    fmt = ["--format", o.format, *o.layout_args, *o.answer_args]
     retries = ["--retry-samples"] if o.retry_samples else []
     if o.retry_samples and o.retry_misses > 1:
         retries += ["--retry-misses", str(o.retry_misses)]
@@ -417,7 +440,7 @@ def convert(stages: Stages, o: LearnOptions, work: Path) -> list[Path]:
     if o.needs_aux_b:
         data = [work / "aux-b-mix"] if o.mixed else data + [work / "aux-b"]
         stages.run("convert", ["vimagen", "convert", str(work / "episodes"), "--format", "aux-b", "--out",
-                               str(data[-1]), "--workers", str(o.workers), *(["--mix"] if o.mixed else [])])
+                               str(data[-1]), "--workers", str(o.workers), *(["--mix", *o.answer_args] if o.mixed else [])])
     if set(o.aux_sets) & set(SCENE_LOC_SETS):
         data.append(work / SCENE_LOC)
         stages.run("convert", ["vimagen", "convert", str(work / "episodes"), "--format", SCENE_LOC, "--out",
@@ -448,7 +471,7 @@ def evaluate(stages: Stages, o: LearnOptions, which: str, checkpoint: Path, work
 
 
 def evaluate_on(stages: Stages, o: LearnOptions, name: str, checkpoint: Path, partition: str, out: Path) -> None:
-    fmt = [] if o.format == "d-inbc" else ["--format", o.format]
+    fmt = [] if o.format == "d-inbc" else ["--format", o.format, *o.layout_args]
     if o.init_from is not None and checkpoint == o.init_from.resolve():
         fmt += ["--force-format"]  # the start may have learned another format; it is asked in this run's
     stages.run(name, ["vimagen", "eval", "--policy", f"litevlp:{checkpoint}", "--partitions", partition, "--tasks",

@@ -4,6 +4,7 @@ step as learn.py trains today and with the decoded images cached, in the same ru
 
     python benchmarks/train_step.py [--episodes-per-task 6] [--steps 8] [--formats d-inbc,litevlp-m]
     python benchmarks/train_step.py --formats litevlp-m --moc-ablation [--downsample-ratio 1.0]   # MOC on vs off
+    python benchmarks/train_step.py --formats litevlp-m --max-history 4,2,1,0     # fewer history images
 
 Each format gets learn.py's data and model at a few episodes per task (`benchmarks/learn.py`'s LearnOptions:
 d-inbc on its one-step tasks, litevlp-m on the long-horizon ones, retry samples and aux-b's obj_loc, the grounding
@@ -29,28 +30,33 @@ from collections import defaultdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from learn import ONE_STEP_TASKS, TASK_GROUPS, LearnOptions, trainer_options
+from learn import ANSWER_MODES, ONE_STEP_TASKS, TASK_GROUPS, LearnOptions, trainer_options
 
 PARTS = ("read", "decode", "image processing", "tokenise", "grounding", "collate", "forward", "backward",
          "optimizer")
 DATA_PARTS = PARTS[:6]
 
 
-def prepare(fmt: str, episodes: int, root: Path, downsample_ratio: float | None = None
-            ) -> tuple[LearnOptions, list[Path], Path]:
-    """learn.py's conversions and untrained model of `fmt` at `episodes` episodes per task, under `root`."""
+def prepare(fmt: str, episodes: int, root: Path, downsample_ratio: float | None = None,
+            max_history: int | None = None, answer: str = "multi") -> tuple[LearnOptions, list[Path], Path]:
+    """learn.py's conversions and untrained model of `fmt` at `episodes` episodes per task, under `root` (the
+    episodes in root's parent, generated once for every `max_history` of a format)."""
     from dataclasses import replace
 
     from converters.convert import ConvertOptions, convert_dataset
     from litevlp_train.tiny import PRESETS, make_model
 
     tasks = ",".join(ONE_STEP_TASKS if fmt == "d-inbc" else TASK_GROUPS["long-horizon"])
-    o = LearnOptions(work=root, format=fmt, tasks=tasks, episodes_per_task=episodes).resolved()
-    subprocess.run(["vimagen", "generate", "--tasks", o.task_list, "--n", str(episodes * len(o.task_names)),
-                    "--out", str(root / "episodes"), "--workers", "1"], check=True, capture_output=True)
+    o = LearnOptions(work=root, format=fmt, tasks=tasks, episodes_per_task=episodes,
+                     max_history=max_history, answer=answer).resolved()
+    generated = root.parent / "episodes"
+    if not generated.exists():
+        subprocess.run(["vimagen", "generate", "--tasks", o.task_list, "--n", str(episodes * len(o.task_names)),
+                        "--out", str(generated), "--workers", "1"], check=True, capture_output=True)
     data = [root / o.main_set, root / "aux-b"]
-    convert_dataset(root / "episodes", data[0], ConvertOptions(fmt, retries=o.retry_samples or None), workers=1)
-    convert_dataset(root / "episodes", data[1], ConvertOptions("aux-b"), workers=1)
+    convert_dataset(generated, data[0], ConvertOptions(fmt, answer, max_history=max_history,
+                                                       retries=o.retry_samples or None), workers=1)
+    convert_dataset(generated, data[1], ConvertOptions("aux-b"), workers=1)
     size = PRESETS[o.preset] if downsample_ratio is None else replace(PRESETS[o.preset],
                                                                         downsample_ratio=downsample_ratio)
     model = make_model(root / "model", size, data=data, seed=o.seed, tokenizer=o.tokenizer)
@@ -181,8 +187,10 @@ def report(fmt: str, o: LearnOptions, n_samples: int, parts: dict[str, dict[str,
         return " | ".join(f"{v:.1f}" + (f" ({100 * v / max(totals[k], 1e-9):.0f} %)" if share else "")
                           for k, v in values.items())
 
+    history = ("" if o.max_history is None else f", history {o.max_history}") + \
+        ("" if o.answer == "multi" else f", {o.answer} answers")
     lines = [f"## {fmt} ({len(o.task_names)} tasks, {n_samples} samples, preset {o.preset}, batch {o.batch}, "
-             f"MOC {'on' if o.uses_moc else 'off'}, grounding weight {o.grounding_weight})", "",
+             f"MOC {'on' if o.uses_moc else 'off'}, grounding weight {o.grounding_weight}{history})", "",
              "| part | " + " | ".join(f"{k}: ms (share)" for k in ms) + " |", "|---|" + "---|" * len(ms)]
     lines += [f"| {name} | {cells({k: m[name] for k, m in ms.items()})} |" for name in PARTS]
     lines += [f"| **data** | {cells(data)} |", f"| **step** | {cells(totals, share=False)} |"]
@@ -206,17 +214,25 @@ def main(argv: list[str] | None = None) -> None:
                    help="Also time each MOC format's step with MOC off, and print the ratio.")
     p.add_argument("--downsample-ratio", type=float, default=None,
                    help="The model's pixel shuffle (1.0: 4x the image tokens; default: the preset's).")
+    p.add_argument("--max-history", default=None,
+                   help="litevlp-m: comma list of earlier observations as images (`learn.py --max-history`), "
+                        "each measured in turn on the same episodes (default: the converter's, 4).")
+    p.add_argument("--answer", default="multi", choices=ANSWER_MODES,
+                   help="The main sets' answers (`learn.py --answer`): every remaining action, or the next one.")
     args = p.parse_args(argv)
+    histories = [int(h) for h in args.max_history.split(",")] if args.max_history else [None]
     import torch
 
     if args.threads:
         torch.set_num_threads(args.threads)
     lines = [f"# One training step, split (torch {torch.__version__}, {torch.get_num_threads()} threads)", ""]
     with tempfile.TemporaryDirectory(prefix="train-step-") as tmp:
-        for fmt in args.formats.split(","):
-            root = Path(tmp) / fmt
+        for fmt, history in [(f, h) for f in args.formats.split(",") for h in
+                             (histories if f == "litevlp-m" else [None])]:
+            root = Path(tmp) / fmt / f"history-{history}"
             t0 = time.perf_counter()
-            o, data, model = prepare(fmt, args.episodes_per_task, root, args.downsample_ratio)
+            o, data, model = prepare(fmt, args.episodes_per_task, root, args.downsample_ratio, history,
+                                     args.answer)
             print(f"{fmt}: data and model in {time.perf_counter() - t0:.0f} s", flush=True)
             setups = {"as learn.py trains": [], f"image cache {args.image_cache_mb:g} MB":
                       ["--image_cache_mb", str(args.image_cache_mb)]}

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import re
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -11,9 +9,8 @@ from vimagen.records import IDENTITY, Action
 
 from .episodes import DatasetError, EpisodeRecord, ObjectName
 from .geometry import position_to_image
+from .parse import OBJECT_TEXT
 from .templates import ACTION
-
-_OBJECT_TEXT = re.compile(r"<p>.+?</p>")
 
 
 def rotation_degrees(action: Action) -> int:
@@ -63,7 +60,7 @@ def episode_action_texts(episode: EpisodeRecord) -> list[str]:
 
 def anonymise(text: str) -> str:
     """History form of an action text: every "<p>...</p>" becomes the word "object"."""
-    return _OBJECT_TEXT.sub("object", text)
+    return OBJECT_TEXT.sub("object", text)
 
 
 def written_action_text(pick: tuple[float, float], place: tuple[float, float], rotation: float,

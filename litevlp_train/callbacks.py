@@ -111,7 +111,8 @@ class LoopFigures:
 
 
 class ClosedLoop:
-    """Closed-loop episodes of `tasks` with a live model: seeds first_seed, first_seed + 1, ... of `partition`."""
+    """Closed-loop episodes of `tasks` with a live model: seeds first_seed, first_seed + 1, ... of `partition`, asked
+    in `format` with the image order and history the model's record says it was trained on."""
 
     def __init__(self, encoder: ChatEncoder, tasks: Sequence[str], episodes: int, partition: str = "L1",
                  first_seed: int = 200_000, format: str = "d-inbc", max_steps: int = 8, near: float | None = None,
@@ -148,7 +149,9 @@ class ClosedLoop:
         from .policy import LiteVLPPolicy
 
         policy = LiteVLPPolicy.from_model(model, self.encoder, max_new_tokens=self.max_new_tokens)
-        options = EvalOptions(format=self.format, max_steps=self.max_steps)
+        # litevlp-m's image order and history as the run's data has them, not EvalOptions' defaults
+        layout = policy.record.layout(self.format) if policy.record is not None else {}
+        options = EvalOptions(format=self.format, max_steps=self.max_steps, **layout)
         wins, parse_fail, first_ok, dists, picks = 0, 0, 0, [], []
         per_task: dict[str, float] = {}
         for task in self.tasks:

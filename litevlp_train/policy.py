@@ -23,6 +23,8 @@ class LiteVLPPolicy:
         moc_config: MOC at inference (default: as trained, from the checkpoint's record).
         device: "cpu", "cuda", ... (default: cuda when available).
         max_tiles: tiles per image (default: as trained, from the checkpoint's record).
+
+    `record` is the checkpoint's TrainedOn (None where it has none).
     """
 
     def __init__(
@@ -42,6 +44,7 @@ class LiteVLPPolicy:
         self.encoder = ChatEncoder.from_pretrained(checkpoint, max_tiles or trained_tiles(record))
         self.collator = make_collator(self.model, self.encoder, moc_config or trained_moc(record), side="left")
         self.max_new_tokens = max_new_tokens
+        self.record = record
 
     @classmethod
     def from_model(cls, model, encoder: ChatEncoder, max_new_tokens: int = 384,
@@ -57,6 +60,7 @@ class LiteVLPPolicy:
         record = TrainedOn.from_dict(getattr(getattr(model, "config", None), CONFIG_KEY, None))
         policy.collator = make_collator(model, encoder, moc_config or trained_moc(record), side="left")
         policy.max_new_tokens = max_new_tokens
+        policy.record = record
         return policy
 
     def inputs(self, human: str, images, roles) -> dict[str, torch.Tensor]:

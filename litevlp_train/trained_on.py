@@ -121,6 +121,13 @@ class TrainedOn:
             out.update(image_order=self.image_order, max_history=self.max_history)
         return out
 
+    def layout(self, fmt: str) -> dict:
+        """litevlp-m's image order and history as trained, for requests in `fmt` (EvalOptions' keywords); empty where
+        `fmt` is not the format trained on, which then asks with its own defaults."""
+        if fmt != self.format:
+            return {}
+        return {k: v for k, v in self.request_defaults().items() if k != "format" and v is not None}
+
     def text(self) -> str:
         if self.format is None:
             return f"mixed sets ({', '.join(self.sets)})"

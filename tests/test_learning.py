@@ -399,20 +399,24 @@ def test_learn_benchmark_litevlp_m_trains_with_history_images_and_moc(learn_loop
     learn, _, _ = learn_loop
     work = tmp_path / "work"
     learn.main(["--work", str(work), *TINY_LOOP, "--tasks", "follow_order", "--max-steps", "2", "--format",
-                "litevlp-m", "--retry-misses", "2"], runner=in_process)
+                "litevlp-m", "--retry-misses", "2", "--max-history", "1", "--answer", "single"], runner=in_process)
     meta = json.loads((work / "litevlp-m-retry" / "meta.json").read_text())
     assert meta["options"]["format"] == "litevlp-m" and meta["options"]["retry_misses"] == 2
+    assert meta["options"]["max_history"] == 1 and meta["options"]["answer"] == "single"
+    assert json.loads((work / "held-out" / "meta.json").read_text())["options"]["max_history"] == 1
     assert meta["sets"]["litevlp-m-retry"] == 2 * meta["sets"]["litevlp-m"] > 0
     train = commands(work, "litevlp-train train")[0]
     assert f"--data {work / 'litevlp-m-retry'} --data {work / 'aux-b'}" in train and " --moc " in train
     assert "--sets litevlp-m obj_loc litevlp-m-retry --freeze_vision" in train and "--eval_format litevlp-m" in train
     assert all("--format litevlp-m" in c for c in commands(work, "vimagen eval"))
     trained_on = json.loads((work / "run" / "config.json").read_text())["vimagen_trained_on"]
-    assert trained_on["format"] == "litevlp-m" and trained_on["max_history"] == 4
-    for evaluation in ("eval-untrained", "eval-trained"):  # the untrained model records nothing: told the format
-        assert json.loads((work / evaluation / "eval.json").read_text())["config"]["format"] == "litevlp-m"
+    assert trained_on["format"] == "litevlp-m" and trained_on["max_history"] == 1
+    for evaluation in ("eval-untrained", "eval-trained"):  # the untrained model records nothing: told the layout
+        config = json.loads((work / evaluation / "eval.json").read_text())["config"]
+        assert config["format"] == "litevlp-m" and config["max_history"] == 1
     assert "MOC drop" in (work / "learn.log").read_text()
-    assert (work / "report.md").read_text().startswith("# Learning loop (litevlp-m, MOC on, tiny, 2 episodes")
+    assert (work / "report.md").read_text().startswith(
+        "# Learning loop (litevlp-m, MOC on, history 1, single answers, tiny, 2 episodes")
 
 
 def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_running(learn_loop, tmp_path):
@@ -441,6 +445,8 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
     for argv, message in ((["--format", "litevlp-m", "--sets", "d-inbc,obj_loc"], "--sets must hold litevlp-m"),
                           (["--format", "litevlp-m", "--mix"], "does not go with --format litevlp-m"),
                           (["--retry-misses", "0"], "--retry-misses must be >= 1"),
+                          (["--max-history", "2"], "--max-history applies to --format litevlp-m only"),
+                          (["--format", "litevlp-m", "--max-history", "-1"], "--max-history must be >= 0"),
                           (["--eval-partitions", "L1,L5"], "--eval-partitions must be a comma list of L1, L2"),
                           (["--eval-partitions", ","], "--eval-partitions must be a comma list of L1, L2")):
         with pytest.raises(SystemExit, match=message):

@@ -301,3 +301,29 @@ def test_export_serving_loads_in_plain_transformers_with_the_logits_of_moc_off(t
     torch.testing.assert_close(logits, plain["logits"])
     again = CliRunner().invoke(app, ["export-serving", str(trained), str(served)])
     assert again.exit_code == 2 and "exists" in again.output
+
+
+def test_the_closed_loop_during_training_asks_in_the_layout_the_model_learned(tiny, monkeypatch):
+    """A run trained on litevlp-m with another image order and history is asked that way in its own closed loop
+    (not with EvalOptions' defaults); a loop in another format keeps that format's defaults."""
+    from types import SimpleNamespace
+
+    from litevlp_train.callbacks import ClosedLoop
+    from litevlp_train.model import load_model
+    from litevlp_train.trained_on import CONFIG_KEY, TrainedOn
+    from vimagen.evaluation import loop
+
+    model = load_model(tiny)
+    setattr(model.config, CONFIG_KEY, TrainedOn("litevlp-m", "interleaved", 1).to_dict())
+    asked = []
+
+    def episode(world, task, partition, seed, policy, options):
+        asked.append(options)
+        return SimpleNamespace(success=False, parse_failures=1, steps=[])
+
+    monkeypatch.setattr(loop, "evaluate_episode", episode)
+    encoder = ChatEncoder.from_pretrained(tiny)
+    ClosedLoop(encoder, ["follow_order"], 1, format="litevlp-m")(model)
+    ClosedLoop(encoder, ["follow_order"], 1, format="d-inbc")(model)
+    assert [(o.format, o.image_order, o.max_history) for o in asked] == [
+        ("litevlp-m", "interleaved", 1), ("d-inbc", "collection", 4)]
