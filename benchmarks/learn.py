@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import IO
 
 from converters.auxiliary import AUX_SETS, SCENE_LOC
+from converters.convert import ConvertError, ConvertOptions
 from converters.formats import ANSWER_MODES
 from converters.retries import RETRY_SETS
 from litevlp_train.tiny import TOKENIZER_STYLES
@@ -217,10 +218,10 @@ class LearnOptions:
         if self.mix and self.needs_aux_b and self.retry_samples:
             sys.exit("learn: retry samples (on by default) and --mix do not go together: the mix's D-inBC samples "
                      "have no retries; add --no-retry-samples to train on the mix")
-        if self.max_history is not None and self.format != "litevlp-m":
-            sys.exit(f"learn: --max-history applies to --format litevlp-m only (got --format {self.format})")
-        if self.max_history is not None and self.max_history < 0:
-            sys.exit(f"learn: --max-history must be >= 0 (got {self.max_history})")
+        try:  # the main conversion's own check of --answer and --max-history, before anything runs
+            ConvertOptions(self.format, self.answer, max_history=self.max_history).resolved()
+        except ConvertError as err:
+            sys.exit(f"learn: {err}")
         if self.retry_misses < 1:
             sys.exit(f"learn: --retry-misses must be >= 1 (got {self.retry_misses})")
         if not self.task_names:
@@ -439,8 +440,9 @@ def convert(stages: Stages, o: LearnOptions, work: Path) -> list[Path]:
     data = [main_set]
     if o.needs_aux_b:
         data = [work / "aux-b-mix"] if o.mixed else data + [work / "aux-b"]
+        mix = ["--mix", *o.answer_args] if o.mixed else []  # the mix's D-inBC samples answer as the main set's would
         stages.run("convert", ["vimagen", "convert", str(work / "episodes"), "--format", "aux-b", "--out",
-                               str(data[-1]), "--workers", str(o.workers), *(["--mix", *o.answer_args] if o.mixed else [])])
+                               str(data[-1]), "--workers", str(o.workers), *mix])
     if set(o.aux_sets) & set(SCENE_LOC_SETS):
         data.append(work / SCENE_LOC)
         stages.run("convert", ["vimagen", "convert", str(work / "episodes"), "--format", SCENE_LOC, "--out",

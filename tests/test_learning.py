@@ -445,7 +445,7 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
     for argv, message in ((["--format", "litevlp-m", "--sets", "d-inbc,obj_loc"], "--sets must hold litevlp-m"),
                           (["--format", "litevlp-m", "--mix"], "does not go with --format litevlp-m"),
                           (["--retry-misses", "0"], "--retry-misses must be >= 1"),
-                          (["--max-history", "2"], "--max-history applies to --format litevlp-m only"),
+                          (["--max-history", "2"], "--max-history apply to --format litevlp-m only"),
                           (["--format", "litevlp-m", "--max-history", "-1"], "--max-history must be >= 0"),
                           (["--eval-partitions", "L1,L5"], "--eval-partitions must be a comma list of L1, L2"),
                           (["--eval-partitions", ","], "--eval-partitions must be a comma list of L1, L2")):
