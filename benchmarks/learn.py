@@ -194,6 +194,12 @@ class LearnOptions:
         return [] if self.max_history is None else ["--max-history", str(self.max_history)]
 
     @property
+    def layout_phrases(self) -> list[str]:
+        """The request layout where it is not the default, in a report's words ("history 0", "single answers")."""
+        return ([] if self.max_history is None else [f"history {self.max_history}"]) + \
+            ([] if self.answer == "multi" else [f"{self.answer} answers"])
+
+    @property
     def answer_args(self) -> list[str]:
         """The main conversions' --answer, where not the default."""
         return [] if self.answer == "multi" else ["--answer", self.answer]
@@ -377,8 +383,7 @@ def final_figures(o: LearnOptions, work: Path) -> dict[str, dict[str, dict]]:
 
 def report(o: LearnOptions, stages: Stages, work: Path, figures: dict[str, dict[str, dict]]) -> str:
     layout = "" if o.format == "d-inbc" and not o.uses_moc else f"{o.format}, MOC {'on' if o.uses_moc else 'off'}, "
-    layout += "" if o.max_history is None else f"history {o.max_history}, "
-    layout += "" if o.answer == "multi" else f"{o.answer} answers, "
+    layout += "".join(f"{phrase}, " for phrase in o.layout_phrases)
     misses = f" (1-{o.retry_misses} misses)" if o.retry_misses > 1 else ""
     start = o.preset if o.init_from is None else f"from {o.init_from}"
     lines = [f"# Learning loop ({layout}{start}, {o.episodes_per_task} episodes per task, sets {o.sets}"

@@ -187,8 +187,7 @@ def report(fmt: str, o: LearnOptions, n_samples: int, parts: dict[str, dict[str,
         return " | ".join(f"{v:.1f}" + (f" ({100 * v / max(totals[k], 1e-9):.0f} %)" if share else "")
                           for k, v in values.items())
 
-    history = ("" if o.max_history is None else f", history {o.max_history}") + \
-        ("" if o.answer == "multi" else f", {o.answer} answers")
+    history = "".join(f", {phrase}" for phrase in o.layout_phrases)
     lines = [f"## {fmt} ({len(o.task_names)} tasks, {n_samples} samples, preset {o.preset}, batch {o.batch}, "
              f"MOC {'on' if o.uses_moc else 'off'}, grounding weight {o.grounding_weight}{history})", "",
              "| part | " + " | ".join(f"{k}: ms (share)" for k in ms) + " |", "|---|" + "---|" * len(ms)]
