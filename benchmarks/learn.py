@@ -39,7 +39,7 @@ from typing import IO
 from converters.auxiliary import AUX_SETS, SCENE_LOC
 from converters.convert import ConvertError, ConvertOptions
 from converters.formats import ANSWER_MODES
-from converters.retries import RETRY_SETS
+from converters.retries import RETRY_COUNTS, RETRY_SETS
 from litevlp_train.tiny import TOKENIZER_STYLES
 from vimagen.evaluation.summary import wilson  # Wilson 95 % interval, percent
 from vimagen.sim.partitions import PARTITIONS
@@ -89,6 +89,9 @@ class LearnOptions:
     the format's set alone)."""
     retry_misses: int = 1
     """Retry samples with 1 .. this many misses in the history (`vimagen convert --retry-misses`)."""
+    retry_counts: str = field(default="each", metadata={"choices": RETRY_COUNTS})
+    """With --retry-misses N: a retry sample per action for each count 1 .. N (each), or one with its count drawn
+    from 1 .. N (one: as many retry samples as with one miss; `vimagen convert --retry-counts`)."""
     answer: str = field(default="multi", metadata={"choices": ANSWER_MODES})
     """The answers trained on (`vimagen convert --answer`): every remaining action (LLaRA's default) or the next
     one, the only one the closed loop executes."""
@@ -224,12 +227,14 @@ class LearnOptions:
         if self.mix and self.needs_aux_b and self.retry_samples:
             sys.exit("learn: retry samples (on by default) and --mix do not go together: the mix's D-inBC samples "
                      "have no retries; add --no-retry-samples to train on the mix")
-        try:  # the main conversion's own check of --answer and --max-history, before anything runs
-            ConvertOptions(self.format, self.answer, max_history=self.max_history).resolved()
-        except ConvertError as err:
-            sys.exit(f"learn: {err}")
         if self.retry_misses < 1:
             sys.exit(f"learn: --retry-misses must be >= 1 (got {self.retry_misses})")
+        try:  # the main conversion's own check of --answer, --max-history and the retry options, before anything runs
+            ConvertOptions(self.format, self.answer, max_history=self.max_history, retries=self.retry_samples or None,
+                           retry_misses=self.retry_misses if self.retry_samples else None,
+                           retry_counts=self.retry_counts if self.retry_counts != "each" else None).resolved()
+        except ConvertError as err:
+            sys.exit(f"learn: {err}")
         if not self.task_names:
             sys.exit("learn: --tasks names no task")
         if self.init_from is not None:
@@ -384,7 +389,8 @@ def final_figures(o: LearnOptions, work: Path) -> dict[str, dict[str, dict]]:
 def report(o: LearnOptions, stages: Stages, work: Path, figures: dict[str, dict[str, dict]]) -> str:
     layout = "" if o.format == "d-inbc" and not o.uses_moc else f"{o.format}, MOC {'on' if o.uses_moc else 'off'}, "
     layout += "".join(f"{phrase}, " for phrase in o.layout_phrases)
-    misses = f" (1-{o.retry_misses} misses)" if o.retry_misses > 1 else ""
+    misses = f" (1-{o.retry_misses} misses{', one count drawn per action' if o.retry_counts == 'one' else ''})" \
+        if o.retry_misses > 1 else ""
     start = o.preset if o.init_from is None else f"from {o.init_from}"
     lines = [f"# Learning loop ({layout}{start}, {o.episodes_per_task} episodes per task, sets {o.sets}"
              f"{' (1:1 mix)' if o.mix else ''}{', retry samples' + misses if o.retry_samples else ''}"
@@ -437,6 +443,7 @@ def convert(stages: Stages, o: LearnOptions, work: Path) -> list[Path]:
     retries = ["--retry-samples"] if o.retry_samples else []
     if o.retry_samples and o.retry_misses > 1:
         retries += ["--retry-misses", str(o.retry_misses)]
+        retries += ["--retry-counts", o.retry_counts] if o.retry_counts != "each" else []
     if not o.mixed:
         stages.run("convert", ["vimagen", "convert", str(work / "episodes"), *fmt, "--out", str(main_set),
                                "--workers", str(o.workers), *retries])

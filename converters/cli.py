@@ -99,6 +99,10 @@ def convert(
     retry_misses: int = typer.Option(
         None, "--retry-misses", help="With --retry-samples: one retry sample per count of misses 1 .. N (default 1)."
     ),
+    retry_counts: str = typer.Option(
+        None, "--retry-counts", help="With --retry-misses N: each (default: a sample per count 1 .. N) or one (one "
+        "sample per action, its count drawn from 1 .. N)."
+    ),
 ) -> None:
     """Convert recorded episodes to a conversation dataset (Parquet shards with Features + meta.json)."""
     if workers > 1:  # before the converters are imported here: the forkserver imports them meanwhile (pool.py)
@@ -117,7 +121,7 @@ def convert(
         check_out_path(out)
         check_apart(out, [dataset])
         options = _options(format, answer, image_order, max_history, mix, seed, noise, noise_on, retry_samples,
-                           retry_misses)
+                           retry_misses, retry_counts)
     except (ConvertError, UsageError) as err:
         _fail(str(err))
     meta = _convert(dataset, out, options, workers, allow_partial, t0)
@@ -130,7 +134,8 @@ def convert(
 
 
 def _options(format: str, answer: str, image_order: str | None, max_history: int | None, mix: bool, seed: int,
-             noise: str | None, noise_on: str | None, retry_samples: bool, retry_misses: int | None):
+             noise: str | None, noise_on: str | None, retry_samples: bool, retry_misses: int | None,
+             retry_counts: str | None = None):
     """The conversion's options, checked, the noise parsed once here. Raises ConvertError."""
     from detectors import NoiseError, parse_noise
 
@@ -142,7 +147,7 @@ def _options(format: str, answer: str, image_order: str | None, max_history: int
     except NoiseError as err:
         raise ConvertError(str(err)) from None
     options = ConvertOptions(format, answer, image_order, max_history, mix, seed, spec, retry_samples or None,
-                             retry_misses)
+                             retry_misses, retry_counts)
     options.resolved()
     return options
 

@@ -37,7 +37,7 @@ from .formats import ANSWER_MODES, D_INBC, IMAGE_ORDERS, INBC, LITEVLP_M, LITEVL
 from .meta import KIND, ConversionMeta, read_json  # noqa: F401  (KIND re-exported)
 from .perception import Perception
 from .pool import pool_context, worker_init
-from .retries import RETRY_FORMATS, retry_samples
+from .retries import RETRY_FORMATS, check_retry_counts, retry_samples
 from .samples import Describer, main_samples
 from .writer import SampleShardWriter
 
@@ -66,6 +66,8 @@ class ConvertOptions:
             set "<format>-retry". None when off, so conversions made before it resume.
         retry_misses: with retries: per suction action, one retry sample with each count of misses 1 .. this.
             None for 1, so conversions made before it resume.
+        retry_counts: with retry_misses: "each" (a sample per count, None so conversions made before it resume) or
+            "one" (one sample per action, its count drawn from 1 .. retry_misses).
     """
 
     format: str
@@ -77,6 +79,7 @@ class ConvertOptions:
     noise: NoiseSpec | None = None
     retries: bool | None = None
     retry_misses: int | None = None
+    retry_counts: str | None = None
 
     def resolved(self) -> ConvertOptions:
         """Checked options with the format's defaults filled in. Raises ConvertError."""
@@ -114,9 +117,14 @@ class ConvertOptions:
             raise ConvertError(f"--retry-samples applies to the main formats ({', '.join(RETRY_FORMATS)}) only")
         if self.retry_misses is not None and not (self.retries and self.retry_misses >= 1):
             raise ConvertError(f"--retry-misses must be >= 1 and goes with --retry-samples (got {self.retry_misses})")
+        misses = self.retry_misses if self.retries and self.retry_misses != 1 else None
+        if self.retry_counts is not None:
+            check_retry_counts(self.retry_counts)
+            if misses is None:
+                raise ConvertError("--retry-counts goes with --retry-samples and --retry-misses above 1")
         return ConvertOptions(self.format, self.answer, image_order, max_history, self.mix, self.seed, noise,
-                              True if self.retries else None,
-                              self.retry_misses if self.retries and self.retry_misses != 1 else None)
+                              True if self.retries else None, misses,
+                              self.retry_counts if self.retry_counts != "each" else None)
 
     def perception(self) -> Perception:
         """The detector of every description: exact boxes, with the options' noise."""
@@ -169,7 +177,7 @@ def convert_shard(shard: Path, out: Path, options: ConvertOptions) -> dict[str, 
                 if options.retries:
                     write(retry_samples(ep, options.format, describer, options.answer,
                                         options.image_order or "collection", options.max_history or 0,
-                                        options.retry_misses or 1))
+                                        options.retry_misses or 1, options.retry_counts or "each"))
         elif not options.mix:
             for ep in episodes:
                 for samples in aux_samples(ep, AUX_SETS[options.format], detector, options.seed).values():

@@ -7,10 +7,11 @@ answer holds no action (learn8 and learn10: 42 and 52 of 80 episodes ended that 
 the step budget (8 actions) would allow another try. A policy that misses again and again meets requests after
 more misses than one (most failures left were answers that do not parse at the 4th-8th request).
 
-For every action `i` of a suction episode and every count k = 1 .. `misses`, one more sample with k misses
-inserted before it: each a pick on the bare table, which grasps nothing (`vimagen.sim.effectors.pick_place` only
-lets the scene settle when no movable object is under the point: objects move under a millimetre, a few dozen
-pixels change), a place anywhere and a turn. Its history is actions 0..i-1 and the k misses; as the misses leave
+For every action `i` of a suction episode and every count k = 1 .. `misses` (`counts` "each"), or one count k
+drawn from 1 .. `misses` per action (`counts` "one": as many samples as with one miss, so the mix and the step
+cost stay near the default's), one more sample with k misses inserted before it: each a pick on the bare table,
+which grasps nothing (`vimagen.sim.effectors.pick_place` only lets the scene settle when no movable object is
+under the point: objects move under a millimetre, a few dozen pixels change), a place anywhere and a turn. Its history is actions 0..i-1 and the k misses; as the misses leave
 the scene as it was, every request from the first miss on sees observation i: the image of the single-image
 formats, and litevlp-m's history images, where observation i repeats once per miss (`step_request`'s `seen`). Its
 answer is the episode's own answer from action i on, numbered k later. A miss is written as `vimagen eval` writes
@@ -37,6 +38,7 @@ from .geometry import X_BOUNDS, Y_BOUNDS, position_to_image, position_to_pixel
 from .samples import MAIN_FORMATS, Describer, Sample, answer_text, step_request
 
 RETRY_SUFFIX = "-retry"  # a retry sample's set: its format's name and this
+RETRY_COUNTS = ("each", "one")  # per action: a sample for each miss count 1..N, or one with a count drawn from 1..N
 RETRY_FORMATS = MAIN_FORMATS  # a miss leaves the scene as it was, so every main format has its retry samples
 RETRY_SETS = {fmt: fmt + RETRY_SUFFIX for fmt in RETRY_FORMATS}  # each format's retry set: d-inbc-retry, ...
 MARGIN = 4  # pixels of bare table the miss's pick point keeps around it on every side
@@ -59,22 +61,40 @@ def missed_pick(ep: EpisodeRecord, step: int, miss: int = 0) -> tuple[tuple[floa
                        f"{TRIES} tries")
 
 
+def check_retry_counts(counts: str) -> None:
+    if counts not in RETRY_COUNTS:
+        raise ConvertError(f"unknown retry counts {counts!r} (--retry-counts); choose one of "
+                           f"{', '.join(RETRY_COUNTS)}")
+
+
+def miss_counts(ep: EpisodeRecord, step: int, misses: int, counts: str) -> range | tuple[int]:
+    """The miss counts of action `step`'s retry samples: each of 1 .. `misses`, or (`counts` "one") one of them
+    drawn from a generator of (episode, step)."""
+    check_retry_counts(counts)
+    if counts == "each" or misses == 1:
+        return range(1, misses + 1)
+    rng = np.random.default_rng([stable_hash("retry-count"), stable_hash(ep.key), step])
+    return (int(rng.integers(1, misses + 1)),)
+
+
 def retry_samples(ep: EpisodeRecord, fmt: str, describer: Describer, answer: str = "multi",
-                  image_order: str = "collection", max_history: int = 4, misses: int = 1) -> Iterator[Sample]:
-    """Per action of a suction episode (none for the spatula's), one retry sample with each count of misses
-    1 .. `misses`, in format `fmt` (one of RETRY_FORMATS; `image_order` and `max_history` as in its main samples),
-    set RETRY_SETS[fmt]. `describer` is the episode's, shared with its main samples: the misses leave every
+                  image_order: str = "collection", max_history: int = 4, misses: int = 1,
+                  counts: str = "each") -> Iterator[Sample]:
+    """Per action of a suction episode (none for the spatula's), a retry sample for each of its `miss_counts`
+    (`counts` "each": every count 1 .. `misses`), in format `fmt` (one of RETRY_FORMATS; `image_order` and
+    `max_history` as in its main samples), set RETRY_SETS[fmt]. `describer` is the episode's, shared with its main samples: the misses leave every
     observation as it was, so their detections are the same."""
     if fmt not in RETRY_FORMATS:
         raise ConvertError(f"retry samples apply to the main formats ({', '.join(RETRY_FORMATS)}), not {fmt}")
     if misses < 1:
         raise ConvertError(f"retry samples hold at least one miss (got {misses})")
+    check_retry_counts(counts)
     if ep.end_effector != "suction":
         return
     acts = episode_action_texts(ep)
     for i in range(len(acts)):
         missed = [written_action_text(*missed_pick(ep, i, m), ep.end_effector) for m in range(misses)]
-        for k in range(1, misses + 1):
+        for k in miss_counts(ep, i, misses, counts):
             tried = [*acts[:i], *missed[:k], *acts[i:]]
             request = step_request(ep, fmt, i, tried, describer, image_order, max_history,
                                    history=tried[: i + k], seen=[*range(i), *[i] * (k + 1)])

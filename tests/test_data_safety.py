@@ -152,6 +152,33 @@ def test_an_interrupted_run_resumes_with_its_own_files(tiny, conversion, tmp_pat
     assert json.loads((out / "litevlp_run.json").read_text())["complete"] is True
 
 
+def test_a_resumed_run_ends_with_the_weights_of_the_run_uninterrupted(tiny, conversion, tmp_path):
+    """Training is deterministic and resuming is exact: a run stopped at a checkpoint and started again with the
+    same command ends with the same weights, bit for bit, as the run that was never stopped (so a long run cut by
+    a session, or continued from its last checkpoint, is the same run)."""
+    import json
+    import shutil
+
+    from safetensors.torch import load_file
+
+    # 3 steps an epoch (6 samples, 2 a step): checkpoint-4 stops it inside the second epoch's shuffled order
+    args = ("--max_samples", "6", "--max_steps", "6", "--save_steps", "2", "--save_total_limit", "3",
+            "--learning_rate", "1e-2", "--seed", "3")
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    assert train(*args, data=conversion, model=tiny, out=whole).exit_code == 0
+    cut.mkdir()
+    shutil.copytree(whole / "checkpoint-4", cut / "checkpoint-4")  # as if stopped after step 4
+    record = json.loads((whole / "litevlp_run.json").read_text())
+    (cut / "litevlp_run.json").write_text(json.dumps({**record, "complete": False}))
+    again = train(*args, data=conversion, model=tiny, out=cut)
+    assert again.exit_code == 0, again.output
+    a, b = load_file(whole / "model.safetensors"), load_file(cut / "model.safetensors")
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    start = load_file(whole / "checkpoint-4" / "model.safetensors")
+    assert any(not torch.equal(start[k], a[k]) for k in a)  # steps 5-6 trained: the test compares trained weights
+
+
 @pytest.mark.parametrize("args, words", [
     (["--max_steps", "abc"], "invalid int value: 'abc'"),
     (["--learning_rate", "abc"], "invalid float value: 'abc'"),

@@ -445,6 +445,7 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
     for argv, message in ((["--format", "litevlp-m", "--sets", "d-inbc,obj_loc"], "--sets must hold litevlp-m"),
                           (["--format", "litevlp-m", "--mix"], "does not go with --format litevlp-m"),
                           (["--retry-misses", "0"], "--retry-misses must be >= 1"),
+                          (["--retry-counts", "one"], "--retry-counts goes with --retry-samples and --retry-misses"),
                           (["--max-history", "2"], "--max-history apply to --format litevlp-m only"),
                           (["--format", "litevlp-m", "--max-history", "-1"], "--max-history must be >= 0"),
                           (["--eval-partitions", "L1,L5"], "--eval-partitions must be a comma list of L1, L2"),
@@ -452,6 +453,22 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
         with pytest.raises(SystemExit, match=message):
             learn.main(["--work", str(tmp_path / "refused"), *argv], runner=lambda argv, log: ran.append(argv) or 0)
     assert not (tmp_path / "refused").exists() and len(ran) == 11  # those of the first run only
+
+
+def test_learn_benchmark_draws_one_miss_count_per_action_when_asked(learn_loop, tmp_path):
+    """--retry-misses N --retry-counts one goes to the main conversion (one retry sample per action, its count
+    drawn from 1 .. N) and into the report's header; the held-out conversion has no retry samples."""
+    learn, _, _ = learn_loop
+    ran: list[list[str]] = []
+    work = tmp_path / "plan"
+    learn.main(["--work", str(work), "--retry-misses", "4", "--retry-counts", "one"],
+               runner=lambda argv, log: ran.append(argv) or 0)
+    converts = [a for a in ran if a[1] == "convert"]
+    assert converts[0] == ["vimagen", "convert", str(work / "episodes"), "--format", "d-inbc", "--out",
+                           str(work / "d-inbc-retry"), "--workers", "2", "--retry-samples", "--retry-misses", "4",
+                           "--retry-counts", "one"]
+    assert all("--retry-counts" not in a for a in converts[1:])
+    assert "retry samples (1-4 misses, one count drawn per action)" in (work / "report.md").read_text()
 
 
 def test_learn_benchmark_trains_on_scene_loc_from_its_own_conversion(learn_loop, tmp_path):

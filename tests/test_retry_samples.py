@@ -182,7 +182,37 @@ def test_retry_conversions_with_several_misses_are_the_same_bytes_and_keep_the_f
         (converted["retry"] / "meta.json").read_text())["options"]
 
 
+def test_retry_counts_one_draws_one_count_per_action_from_the_samples_of_each(litevlp_m_retries, converted,
+                                                                             small_dataset, tmp_path):
+    """--retry-counts one: per action one retry sample, the one of `each` with the count drawn for that action (the
+    same misses), so the set is as large as with one miss; the draw is the same on every run."""
+    each = {r["id"]: r for r in _rows(litevlp_m_retries["d"])}  # d-inbc, 1-3 misses, a sample for each count
+    outs = []
+    for name in ("one", "one-again"):
+        result = runner.invoke(app, ["convert", str(small_dataset), "--format", "d-inbc", "--out", str(tmp_path / name),
+                                     "--workers", "1", "--retry-samples", "--retry-misses", "3", "--retry-counts",
+                                     "one"])
+        assert result.exit_code == 0, result.output
+        outs.append(tmp_path / name)
+    assert _shard_bytes(outs[0]) == _shard_bytes(outs[1])
+    rows = _rows(outs[0])
+    retries = [r for r in rows if r["set"] == "d-inbc-retry"]
+    one_miss = [r for r in _rows(converted["retry"]) if r["set"] == "d-inbc-retry"]
+    assert len(retries) == len(one_miss) > 0
+    assert {r["id"].rpartition("_")[0] for r in retries} == {r["id"].rpartition("_")[0] for r in one_miss}
+    assert all(r == each[r["id"]] for r in rows)  # each sample is `each`'s of its count
+    counts = {r["id"].rpartition("_")[2] for r in retries}
+    assert len(counts) >= 2 and counts <= {"retry", "retry2", "retry3"}  # counts are drawn, not all the same
+    meta = json.loads((outs[0] / "meta.json").read_text())["options"]
+    assert meta["retry_counts"] == "one" and "retry_counts" not in json.loads(
+        (litevlp_m_retries["d"] / "meta.json").read_text())["options"]
+
+
 @pytest.mark.parametrize("args, message", [
+    (["--format", "d-inbc", "--retry-samples", "--retry-counts", "one"],
+     "--retry-counts goes with --retry-samples and --retry-misses above 1"),
+    (["--format", "d-inbc", "--retry-samples", "--retry-misses", "2", "--retry-counts", "two"],
+     "unknown retry counts 'two' (--retry-counts); choose one of each, one"),
     (["--format", "aux-b", "--retry-samples"], "--retry-samples applies to the main formats (d-inbc, inbc, "
                                                "litevlp-s, litevlp-m) only"),
     (["--format", "d-inbc", "--retry-misses", "2"], "--retry-misses must be >= 1 and goes with --retry-samples"),
