@@ -49,9 +49,7 @@ def _complete_source(dataset: Path, allow_partial: bool) -> None:
 
 
 def convert(
-    dataset: Path = typer.Argument(
-        ..., help="A dataset directory made by `vimagen generate` (or one shard)."
-    ),
+    dataset: Path = typer.Argument(..., help="A dataset directory made by `vimagen generate` (or one shard)."),
     format: str = typer.Option(..., "--format", help=FORMAT_HELP),
     out: Path = typer.Option(
         ...,
@@ -59,18 +57,10 @@ def convert(
         help="Output directory: new, or a conversion with the same options "
         "(missing shards are converted, others kept).",
     ),
-    image_order: str = typer.Option(
-        None, help="litevlp-m: collection (default: image tokens first) or interleaved."
-    ),
-    max_history: int = typer.Option(
-        None, help="litevlp-m: at most this many earlier observations (default 4)."
-    ),
-    mix: bool = typer.Option(
-        False,
-        "--mix",
-        help="aux-b/aux-d: add D-inBC and keep at most as many samples of "
-        "each auxiliary set (LLaRA's 1:1 mix).",
-    ),
+    image_order: str = typer.Option(None, help="litevlp-m: collection (default: image tokens first) or interleaved."),
+    max_history: int = typer.Option(None, help="litevlp-m: at most this many earlier observations (default 4)."),
+    mix: bool = typer.Option(False, "--mix", help="aux-b/aux-d: add D-inBC and keep at most as many samples of "
+                             "each auxiliary set (LLaRA's 1:1 mix)."),
     answer: str = typer.Option("multi", help="multi (all remaining actions, LLaRA's default) or single."),
     seed: int = typer.Option(0, help="Seed of the auxiliary questions' template draws and of the mix."),
     workers: int = typer.Option(min(2, os.cpu_count() or 1), help="Processes, one shard each at a time (at most "

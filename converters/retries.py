@@ -11,12 +11,13 @@ For every action `i` of a suction episode and every count k = 1 .. `misses` (`co
 drawn from 1 .. `misses` per action (`counts` "one": as many samples as with one miss, so the mix and the step
 cost stay near the default's), one more sample with k misses inserted before it: each a pick on the bare table,
 which grasps nothing (`vimagen.sim.effectors.pick_place` only lets the scene settle when no movable object is
-under the point: objects move under a millimetre, a few dozen pixels change), a place anywhere and a turn. Its history is actions 0..i-1 and the k misses; as the misses leave
-the scene as it was, every request from the first miss on sees observation i: the image of the single-image
-formats, and litevlp-m's history images, where observation i repeats once per miss (`step_request`'s `seen`). Its
-answer is the episode's own answer from action i on, numbered k later. A miss is written as `vimagen eval` writes
-an executed answer into the history, and drawn from a generator of (episode, action, miss), so a conversion is the
-same on every run; the first miss's draw is the one conversions made before several misses had.
+under the point: objects move under a millimetre, a few dozen pixels change), a place anywhere and a turn. Its
+history is actions 0..i-1 and the k misses; as the misses leave the scene as it was, every request from the first
+miss on sees observation i: the image of the single-image formats, and litevlp-m's history images, where
+observation i repeats once per miss (`step_request`'s `seen`). Its answer is the episode's own answer from action i
+on, numbered k later. A miss is written as `vimagen eval` writes an executed answer into the history, and drawn
+from a generator of (episode, action, miss), so a conversion is the same on every run; the first miss's draw is
+the one conversions made before several misses had. The drawn count comes from a generator of (episode, action).
 
 Sweeps (the spatula) get none: a sweep on the bare table is a miss only if its path touches nothing, which the
 front view alone cannot tell, and a push that touches an object moves the scene (it is no longer the observation
@@ -82,8 +83,8 @@ def retry_samples(ep: EpisodeRecord, fmt: str, describer: Describer, answer: str
                   counts: str = "each") -> Iterator[Sample]:
     """Per action of a suction episode (none for the spatula's), a retry sample for each of its `miss_counts`
     (`counts` "each": every count 1 .. `misses`), in format `fmt` (one of RETRY_FORMATS; `image_order` and
-    `max_history` as in its main samples), set RETRY_SETS[fmt]. `describer` is the episode's, shared with its main samples: the misses leave every
-    observation as it was, so their detections are the same."""
+    `max_history` as in its main samples), set RETRY_SETS[fmt]. `describer` is the episode's, shared with its main
+    samples: the misses leave every observation as it was, so their detections are the same."""
     if fmt not in RETRY_FORMATS:
         raise ConvertError(f"retry samples apply to the main formats ({', '.join(RETRY_FORMATS)}), not {fmt}")
     if misses < 1:
