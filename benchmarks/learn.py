@@ -229,10 +229,13 @@ class LearnOptions:
                      "have no retries; add --no-retry-samples to train on the mix")
         if self.retry_misses < 1:
             sys.exit(f"learn: --retry-misses must be >= 1 (got {self.retry_misses})")
+        if self.max_steps < 1 or self.train_minutes <= 0:  # the trainer's own check would come after 5 minutes of work
+            sys.exit(f"learn: --max-steps must be >= 1 and --train-minutes > 0 (got {self.max_steps} and "
+                     f"{self.train_minutes:g})")
         try:  # the main conversion's own check of --answer, --max-history and the retry options, before anything runs
             ConvertOptions(self.format, self.answer, max_history=self.max_history, retries=self.retry_samples or None,
                            retry_misses=self.retry_misses if self.retry_samples else None,
-                           retry_counts=self.retry_counts if self.retry_counts != "each" else None).resolved()
+                           retry_counts=self.retry_counts).resolved()
         except ConvertError as err:
             sys.exit(f"learn: {err}")
         if not self.task_names:

@@ -118,13 +118,13 @@ class ConvertOptions:
         if self.retry_misses is not None and not (self.retries and self.retry_misses >= 1):
             raise ConvertError(f"--retry-misses must be >= 1 and goes with --retry-samples (got {self.retry_misses})")
         misses = self.retry_misses if self.retries and self.retry_misses != 1 else None
-        if self.retry_counts is not None:
-            check_retry_counts(self.retry_counts)
+        counts = None if self.retry_counts in (None, "each") else self.retry_counts  # each: as before the option
+        if counts is not None:
+            check_retry_counts(counts)
             if misses is None:
                 raise ConvertError("--retry-counts goes with --retry-samples and --retry-misses above 1")
         return ConvertOptions(self.format, self.answer, image_order, max_history, self.mix, self.seed, noise,
-                              True if self.retries else None, misses,
-                              self.retry_counts if self.retry_counts != "each" else None)
+                              True if self.retries else None, misses, counts)
 
     def perception(self) -> Perception:
         """The detector of every description: exact boxes, with the options' noise."""

@@ -446,6 +446,8 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
                           (["--format", "litevlp-m", "--mix"], "does not go with --format litevlp-m"),
                           (["--retry-misses", "0"], "--retry-misses must be >= 1"),
                           (["--retry-counts", "one"], "--retry-counts goes with --retry-samples and --retry-misses"),
+                          (["--max-steps", "0"], "--max-steps must be >= 1 and --train-minutes > 0"),
+                          (["--train-minutes", "0"], "--max-steps must be >= 1 and --train-minutes > 0"),
                           (["--max-history", "2"], "--max-history apply to --format litevlp-m only"),
                           (["--format", "litevlp-m", "--max-history", "-1"], "--max-history must be >= 0"),
                           (["--eval-partitions", "L1,L5"], "--eval-partitions must be a comma list of L1, L2"),
