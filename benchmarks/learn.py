@@ -87,9 +87,9 @@ class LearnOptions:
     """Add the format's retry samples (`vimagen convert --retry-samples`: the request after a missed pick, answered
     with the episode's own action) and train on their set, d-inbc-retry or litevlp-m-retry (--no-retry-samples:
     the format's set alone)."""
-    retry_misses: int = 1
+    retry_misses: int = 4
     """Retry samples with 1 .. this many misses in the history (`vimagen convert --retry-misses`)."""
-    retry_counts: str = field(default="each", metadata={"choices": RETRY_COUNTS})
+    retry_counts: str = field(default="one", metadata={"choices": RETRY_COUNTS})
     """With --retry-misses N: a retry sample per action for each count 1 .. N (each), or one with its count drawn
     from 1 .. N (one: as many retry samples as with one miss; `vimagen convert --retry-counts`)."""
     answer: str = field(default="multi", metadata={"choices": ANSWER_MODES})
@@ -128,7 +128,7 @@ class LearnOptions:
     """Warm-up: a ratio of the training steps below 1, else steps."""
     max_steps: int = 32000
     """Training steps at most."""
-    train_minutes: float = 90.0
+    train_minutes: float = 112.0
     """Training stops at this wall-clock budget even before --max-steps."""
     fit_schedule: bool = False
     """End the learning-rate schedule at the step the --train-minutes budget is projected to end at, where that
@@ -235,7 +235,8 @@ class LearnOptions:
         try:  # the main conversion's own check of --answer, --max-history and the retry options, before anything runs
             ConvertOptions(self.format, self.answer, max_history=self.max_history, retries=self.retry_samples or None,
                            retry_misses=self.retry_misses if self.retry_samples else None,
-                           retry_counts=self.retry_counts).resolved()
+                           retry_counts=self.retry_counts if self.retry_samples and self.retry_misses > 1
+                           else None).resolved()
         except ConvertError as err:
             sys.exit(f"learn: {err}")
         if not self.task_names:

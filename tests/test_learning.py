@@ -348,7 +348,7 @@ def test_learn_benchmark_runs_the_whole_loop_on_the_tiny_preset(learn_loop, caps
     learn, work, argv = learn_loop
     report = (work / "report.md").read_text()
     assert "| rotate |" in report and "| **mean** |" in report and "| train |" in report
-    clock = re.search(r"Training clock over every invocation .*: (\d+) s \((\d+\.\d) min of 90\)", report)
+    clock = re.search(r"Training clock over every invocation .*: (\d+) s \((\d+\.\d) min of 112\)", report)
     assert clock and float(clock[2]) < 15, report[-400:]
     assert 0 < learn.trained_seconds(work / "run") < 900  # the final model's state holds the clock as training ended
     data = json.loads((work / "report.json").read_text())
@@ -399,7 +399,8 @@ def test_learn_benchmark_litevlp_m_trains_with_history_images_and_moc(learn_loop
     learn, _, _ = learn_loop
     work = tmp_path / "work"
     learn.main(["--work", str(work), *TINY_LOOP, "--tasks", "follow_order", "--max-steps", "2", "--format",
-                "litevlp-m", "--retry-misses", "2", "--max-history", "1", "--answer", "single"], runner=in_process)
+                "litevlp-m", "--retry-misses", "2", "--retry-counts", "each", "--max-history", "1", "--answer",
+                "single"], runner=in_process)
     meta = json.loads((work / "litevlp-m-retry" / "meta.json").read_text())
     assert meta["options"]["format"] == "litevlp-m" and meta["options"]["retry_misses"] == 2
     assert meta["options"]["max_history"] == 1 and meta["options"]["answer"] == "single"
@@ -445,7 +446,6 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
     for argv, message in ((["--format", "litevlp-m", "--sets", "d-inbc,obj_loc"], "--sets must hold litevlp-m"),
                           (["--format", "litevlp-m", "--mix"], "does not go with --format litevlp-m"),
                           (["--retry-misses", "0"], "--retry-misses must be >= 1"),
-                          (["--retry-counts", "one"], "--retry-counts goes with --retry-samples and --retry-misses"),
                           (["--max-steps", "0"], "--max-steps must be >= 1 and --train-minutes > 0"),
                           (["--train-minutes", "0"], "--max-steps must be >= 1 and --train-minutes > 0"),
                           (["--max-history", "2"], "--max-history apply to --format litevlp-m only"),
