@@ -203,6 +203,24 @@ class LearnOptions:
             ([] if self.answer == "multi" else [f"{self.answer} answers"])
 
     @property
+    def retry_options(self) -> dict:
+        """The main conversion's retry options as ConvertOptions takes them, each only where it applies (no count
+        drawn with one miss): the one source of learn.py's check, `vimagen convert`'s arguments and the report."""
+        if not self.retry_samples:
+            return {}
+        several = self.retry_misses > 1
+        return {"retries": True, "retry_misses": self.retry_misses if several else None,
+                "retry_counts": self.retry_counts if several and self.retry_counts != "each" else None}
+
+    @property
+    def retry_args(self) -> list[str]:
+        """`vimagen convert`'s retry arguments of the main conversion (retry_options as text)."""
+        r = self.retry_options
+        args = ["--retry-samples"] if r else []
+        args += ["--retry-misses", str(r["retry_misses"])] if r.get("retry_misses") else []
+        return args + (["--retry-counts", r["retry_counts"]] if r.get("retry_counts") else [])
+
+    @property
     def answer_args(self) -> list[str]:
         """The main conversions' --answer, where not the default."""
         return [] if self.answer == "multi" else ["--answer", self.answer]
@@ -233,10 +251,7 @@ class LearnOptions:
             sys.exit(f"learn: --max-steps must be >= 1 and --train-minutes > 0 (got {self.max_steps} and "
                      f"{self.train_minutes:g})")
         try:  # the main conversion's own check of --answer, --max-history and the retry options, before anything runs
-            ConvertOptions(self.format, self.answer, max_history=self.max_history, retries=self.retry_samples or None,
-                           retry_misses=self.retry_misses if self.retry_samples else None,
-                           retry_counts=self.retry_counts if self.retry_samples and self.retry_misses > 1
-                           else None).resolved()
+            ConvertOptions(self.format, self.answer, max_history=self.max_history, **self.retry_options).resolved()
         except ConvertError as err:
             sys.exit(f"learn: {err}")
         if not self.task_names:
@@ -393,8 +408,9 @@ def final_figures(o: LearnOptions, work: Path) -> dict[str, dict[str, dict]]:
 def report(o: LearnOptions, stages: Stages, work: Path, figures: dict[str, dict[str, dict]]) -> str:
     layout = "" if o.format == "d-inbc" and not o.uses_moc else f"{o.format}, MOC {'on' if o.uses_moc else 'off'}, "
     layout += "".join(f"{phrase}, " for phrase in o.layout_phrases)
-    misses = f" (1-{o.retry_misses} misses{', one count drawn per action' if o.retry_counts == 'one' else ''})" \
-        if o.retry_misses > 1 else ""
+    retry = o.retry_options
+    drawn = ", one count drawn per action" if retry.get("retry_counts") == "one" else ""
+    misses = f" (1-{retry['retry_misses']} misses{drawn})" if retry.get("retry_misses") else ""
     start = o.preset if o.init_from is None else f"from {o.init_from}"
     lines = [f"# Learning loop ({layout}{start}, {o.episodes_per_task} episodes per task, sets {o.sets}"
              f"{' (1:1 mix)' if o.mix else ''}{', retry samples' + misses if o.retry_samples else ''}"
@@ -444,13 +460,9 @@ def convert(stages: Stages, o: LearnOptions, work: Path) -> list[Path]:
     held-out one; returns the directories trained on."""
     main_set = work / o.main_set
     fmt = ["--format", o.format, *o.layout_args, *o.answer_args]
-    retries = ["--retry-samples"] if o.retry_samples else []
-    if o.retry_samples and o.retry_misses > 1:
-        retries += ["--retry-misses", str(o.retry_misses)]
-        retries += ["--retry-counts", o.retry_counts] if o.retry_counts != "each" else []
     if not o.mixed:
         stages.run("convert", ["vimagen", "convert", str(work / "episodes"), *fmt, "--out", str(main_set),
-                               "--workers", str(o.workers), *retries])
+                               "--workers", str(o.workers), *o.retry_args])
     stages.run("convert", ["vimagen", "convert", str(work / "held-out-episodes"), *fmt, "--out",
                            str(work / "held-out"), "--workers", "1"])
     data = [main_set]

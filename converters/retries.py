@@ -69,9 +69,8 @@ def check_retry_counts(counts: str) -> None:
 
 
 def miss_counts(ep: EpisodeRecord, step: int, misses: int, counts: str) -> range | tuple[int]:
-    """The miss counts of action `step`'s retry samples: each of 1 .. `misses`, or (`counts` "one") one of them
-    drawn from a generator of (episode, step)."""
-    check_retry_counts(counts)
+    """The miss counts of action `step`'s retry samples: each of 1 .. `misses`, or (`counts` "one", checked by
+    the caller) one of them drawn from a generator of (episode, step)."""
     if counts == "each" or misses == 1:
         return range(1, misses + 1)
     rng = np.random.default_rng([stable_hash("retry-count"), stable_hash(ep.key), step])
@@ -94,8 +93,9 @@ def retry_samples(ep: EpisodeRecord, fmt: str, describer: Describer, answer: str
         return
     acts = episode_action_texts(ep)
     for i in range(len(acts)):
-        missed = [written_action_text(*missed_pick(ep, i, m), ep.end_effector) for m in range(misses)]
-        for k in miss_counts(ep, i, misses, counts):
+        ks = miss_counts(ep, i, misses, counts)  # each miss is its own draw: only those shown are made
+        missed = [written_action_text(*missed_pick(ep, i, m), ep.end_effector) for m in range(max(ks))]
+        for k in ks:
             tried = [*acts[:i], *missed[:k], *acts[i:]]
             request = step_request(ep, fmt, i, tried, describer, image_order, max_history,
                                    history=tried[: i + k], seen=[*range(i), *[i] * (k + 1)])
