@@ -251,6 +251,7 @@ class TimeBudget(TrainerCallback, ExportableState):
     PROJECT_AFTER = 0.05  # share of the budget (left at the start) after which the step rate is projected, once
     REFIT_EVERY = 0.10  # with fit: share of the budget after which the projection (and the horizon) is made again
     MIN_STEPS = 10  # steps of this process before a projection
+    clock = staticmethod(time.perf_counter)  # seconds; tests give it a fake clock
 
     def __init__(self, minutes: float, spent: float = 0.0, fit: bool = False):
         self.seconds = minutes * 60
@@ -277,9 +278,9 @@ class TimeBudget(TrainerCallback, ExportableState):
 
     def on_train_begin(self, args, state, control, lr_scheduler=None, **kwargs):
         saved = self.saved(state.stateful_callbacks) or {}
-        self.spent = self.spent_in(state.stateful_callbacks) or 0.0  # the checkpoint's clock when resuming
+        self.spent = float(saved.get("spent", 0.0))  # the checkpoint's clock when resuming
         self.first_step = state.global_step
-        self.t0 = time.perf_counter()
+        self.t0 = self.clock()
         if self.fit:
             if schedule_horizon(lr_scheduler) is None:
                 raise RuntimeError(f"--fit_schedule_to_budget: the {args.lr_scheduler_type} schedule has no "
@@ -289,7 +290,7 @@ class TimeBudget(TrainerCallback, ExportableState):
                 set_schedule_horizon(lr_scheduler, self.horizon)
 
     def elapsed(self) -> float:
-        return self.spent + (time.perf_counter() - self.t0 if self.t0 is not None else 0.0)
+        return self.spent + (self.clock() - self.t0 if self.t0 is not None else 0.0)
 
     def state(self) -> dict:
         return {"args": {"minutes": self.seconds / 60, "fit": self.fit},
@@ -302,7 +303,7 @@ class TimeBudget(TrainerCallback, ExportableState):
         if self.projected is None or elapsed >= self.refit_at:
             self._project(state, elapsed, lr_scheduler)
         at_horizon = self.horizon is not None and state.global_step >= self.horizon
-        if elapsed > self.seconds or at_horizon:
+        if elapsed >= self.seconds or at_horizon:
             control.should_training_stop = True
             control.should_save = True
             if not state.is_world_process_zero:

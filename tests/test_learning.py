@@ -177,12 +177,14 @@ def test_a_budget_that_ends_before_max_steps_says_so_once(capsys):
     from litevlp_train.callbacks import TimeBudget
 
     def run(max_steps: int) -> str:
+        now = [0.0]  # the budget's clock: each step takes two seconds
         budget, control = TimeBudget(10), TrainerControl()
+        budget.clock = lambda: now[0]
         state = TrainerState(max_steps=max_steps, global_step=0)
         budget.on_train_begin(None, state, control)
         for step in range(1, 400):
             state.global_step = step
-            budget.t0 -= 2.0  # each step takes two seconds
+            now[0] += 2.0
             budget.on_step_end(None, state, control)
             if control.should_training_stop:
                 break
@@ -209,7 +211,9 @@ def test_a_schedule_fitted_to_the_budget_decays_in_full_by_the_budget_s_end(caps
         optimizer = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=1.0)
         return get_cosine_schedule_with_warmup(optimizer, num_warmup_steps=30, num_training_steps=1000)
 
+    now = [0.0]  # the budget's clock, in seconds: the steps' time, not the machine's
     budget, control, sched = TimeBudget(10, fit=True), TrainerControl(), scheduler()
+    budget.clock = lambda: now[0]
     state = TrainerState(max_steps=1000, global_step=0)
     budget.on_train_begin(None, state, control, lr_scheduler=sched)
     horizons = []
@@ -217,7 +221,7 @@ def test_a_schedule_fitted_to_the_budget_decays_in_full_by_the_budget_s_end(caps
         state.global_step += 1
         sched.optimizer.step()
         sched.step()
-        budget.t0 -= 2.0 if state.global_step <= 100 else 3.0
+        now[0] += 2.0 if state.global_step <= 100 else 3.0
         budget.on_step_end(None, state, control, lr_scheduler=sched)
         horizons.append(budget.horizon)
     out = capsys.readouterr().out
@@ -249,11 +253,17 @@ def test_a_schedule_fitted_to_the_budget_decays_in_full_by_the_budget_s_end(caps
     assert schedule_horizon(unfitted) == 1000  # without --fit_schedule_to_budget the schedule is the one asked for
 
 
-def test_a_trainer_run_fits_its_cosine_to_a_short_budget(model, d_inbc, tmp_path):
+def test_a_trainer_run_fits_its_cosine_to_a_short_budget(model, d_inbc, tmp_path, monkeypatch):
     """The Trainer's own schedule is the one fitted: in a 3-second budget with room for far fewer than 100,000 steps,
-    the run ends at the fitted end, recorded in its checkpoint, with a learning rate below the unfitted cosine's."""
+    the run ends at the fitted end, recorded in its checkpoint, with a learning rate below the unfitted cosine's.
+    The budget's clock is a fake one, 50 ms a reading (about one a step), so a loaded machine gives the same run."""
+    import itertools
     import math
 
+    from litevlp_train.callbacks import TimeBudget
+
+    ticks = itertools.count()
+    monkeypatch.setattr(TimeBudget, "clock", staticmethod(lambda: 0.05 * next(ticks)))
     out = tmp_path / "fitted"
     train(*parse(["--model", str(model), "--data", str(d_inbc), "--output_dir", str(out), "--moc", "False",
                   "--max_steps", "100000", "--per_device_train_batch_size", "2", "--save_steps", "100000",
