@@ -278,7 +278,7 @@ class TimeBudget(TrainerCallback, ExportableState):
 
     def on_train_begin(self, args, state, control, lr_scheduler=None, **kwargs):
         saved = self.saved(state.stateful_callbacks) or {}
-        self.spent = float(saved.get("spent", 0.0))  # the checkpoint's clock when resuming
+        self.spent = self.spent_in(state.stateful_callbacks) or 0.0  # the checkpoint's clock when resuming
         self.first_step = state.global_step
         self.t0 = self.clock()
         if self.fit:
