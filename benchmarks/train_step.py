@@ -5,6 +5,7 @@ step as learn.py trains today and with the decoded images cached, in the same ru
     python benchmarks/train_step.py [--episodes-per-task 6] [--steps 8] [--formats d-inbc,litevlp-m]
     python benchmarks/train_step.py --formats litevlp-m --moc-ablation [--downsample-ratio 1.0]   # MOC on vs off
     python benchmarks/train_step.py --formats litevlp-m --max-history 4,2,1,0     # fewer history images
+    python benchmarks/train_step.py --formats litevlp-m --group-by-length --steps 60    # batches of like length
 
 Each format gets learn.py's data and model at a few episodes per task (`benchmarks/learn.py`'s LearnOptions:
 d-inbc on its one-step tasks, litevlp-m on the long-horizon ones, retry samples and aux-b's obj_loc, the grounding
@@ -15,6 +16,9 @@ steps, the time from one step's end to the next (its data loading included), med
 run stays within a few minutes on the 2-core machine. --moc-ablation adds the same step with MOC off (issue 28's
 arm (b)) beside each format that trains with MOC, and the ratio of the two; --downsample-ratio 1.0 gives the model
 4x the image tokens a frame (MOC drops image tokens only, so its gain grows with their share of the sequence).
+--group-by-length adds the Trainer's step with batches of like length (`learn.py --group-by-length`). A batch costs
+its longest sample, so the padding's share of the LLM slots is printed beside the tokens, and the mean step beside
+the median: where short and long batches alternate, the mean is what sets the steps a minute.
 """
 
 from __future__ import annotations
@@ -87,7 +91,8 @@ def part_times(args, steps: int) -> dict[str, list[float]]:
     trainer = LiteVLPTrainer(model=model, args=args[2], train_dataset=dataset, data_collator=collator)
     optimizer = trainer.create_optimizer()
     batch_size = args[2].per_device_train_batch_size
-    order = torch.randperm(len(dataset), generator=torch.Generator().manual_seed(args[2].seed)).tolist()
+    torch.manual_seed(args[2].seed)  # the sampler draws from torch's generator, as the Trainer seeds it
+    order = list(trainer._get_train_sampler(dataset))
     times: dict[str, list[float]] = defaultdict(list)
     model.train()
     for step in range(steps + 1):
@@ -124,6 +129,7 @@ def part_times(args, steps: int) -> dict[str, list[float]]:
         lap("optimizer")
         lap.count("tokens", float(batch["attention_mask"].sum()) / len(rows))  # after the step: in no part's time
         lap.count("image tokens", float((batch["input_ids"] == encoder.context_id).sum()) / len(rows))
+        lap.count("padding", 1 - float(batch["attention_mask"].sum()) / batch["attention_mask"].numel())
     times["tokenise"] = [max(e - i, 0.0) for e, i in zip(times.pop("encode"), times["image processing"])]
     return times
 
@@ -176,6 +182,10 @@ def median_ms(values: list[float]) -> float:
     return 1000 * statistics.median(values) if values else 0.0
 
 
+def mean_ms(values: list[float]) -> float:
+    return 1000 * statistics.fmean(values) if values else 0.0
+
+
 def report(fmt: str, o: LearnOptions, n_samples: int, parts: dict[str, dict[str, list[float]]],
            trainer: dict[str, list[float]]) -> list[str]:
     """The parts of a step (medians, ms) under each of `parts`' set-ups side by side, then the Trainer's step."""
@@ -196,9 +206,11 @@ def report(fmt: str, o: LearnOptions, n_samples: int, parts: dict[str, dict[str,
     lines += [f"| {name} a sample (LLM sequence) | " + " | ".join(f"{statistics.median(t[name]):.0f}"
                                                             for t in parts.values()) + " |"
               for name in ("tokens", "image tokens")]
+    lines += ["| padding, share of the LLM slots (mean) | " + " | ".join(f"{100 * statistics.fmean(t['padding']):.0f} %"
+                                                                      for t in parts.values()) + " |"]
     lines += ["",
-              "| Trainer step | ms (median) | steps |", "|---|---|---|"]
-    lines += [f"| {name} | {median_ms(v):.1f} | {len(v)} |" for name, v in trainer.items()]
+              "| Trainer step | ms (median) | ms (mean) | steps |", "|---|---|---|---|"]
+    lines += [f"| {name} | {median_ms(v):.1f} | {mean_ms(v):.1f} | {len(v)} |" for name, v in trainer.items()]
     return lines + [""]
 
 
@@ -218,6 +230,8 @@ def main(argv: list[str] | None = None) -> None:
                         "each measured in turn on the same episodes (default: the converter's, 4).")
     p.add_argument("--answer", default="multi", choices=ANSWER_MODES,
                    help="The main sets' answers (`learn.py --answer`): every remaining action, or the next one.")
+    p.add_argument("--group-by-length", action="store_true",
+                   help="Also time the Trainer's step with batches of like length (`learn.py --group-by-length`).")
     args = p.parse_args(argv)
     histories = [int(h) for h in args.max_history.split(",")] if args.max_history else [None]
     import torch
@@ -237,6 +251,8 @@ def main(argv: list[str] | None = None) -> None:
                       ["--image_cache_mb", str(args.image_cache_mb)]}
             if args.moc_ablation and o.uses_moc:
                 setups["MOC off"] = ["--moc", "False"]
+            if args.group_by_length:
+                setups["grouped by length"] = ["--train_sampling_strategy", "group_by_length"]
             runs = {k: parsed(o, data, model, root / "run", args.steps + 2, v) for k, v in setups.items()}
             parts = {k: part_times(run, args.steps) for k, run in runs.items()}
             workers = parsed(o, data, model, root / "run", args.steps + 2, ["--dataloader_num_workers", "1"])
