@@ -81,8 +81,10 @@ class LearnOptions:
     mix: bool = False
     """LLaRA's 1:1 mix: each auxiliary set capped at the D-inBC count (`vimagen convert --mix`), instead of all of
     aux-b's samples beside D-inBC."""
-    group_by_length: bool = False
-    """Batches of samples of like length (the Trainer's group_by_length): less padding per step."""
+    group_by_length: bool | None = None
+    """Batches of samples of like length (the Trainer's group_by_length): less padding per step (default: on for
+    litevlp-m, whose requests are 4-12x as long as the one-image obj_loc samples beside them, so that a random batch
+    costs its one long request; off for d-inbc, where it learned less per step)."""
     retry_samples: bool = True
     """Add the format's retry samples (`vimagen convert --retry-samples`: the request after a missed pick, answered
     with the episode's own action) and train on their set, d-inbc-retry or litevlp-m-retry (--no-retry-samples:
@@ -228,6 +230,11 @@ class LearnOptions:
     @property
     def uses_moc(self) -> bool:
         return self.format == "litevlp-m" if self.moc is None else self.moc
+
+    @property
+    def grouped(self) -> bool:
+        """Batches of like length (--group-by-length, or the format's default)."""
+        return self.format == "litevlp-m" if self.group_by_length is None else self.group_by_length
 
     def resolved(self) -> LearnOptions:
         """Checked options with the defaults that depend on others filled in; exits in one line when they do not go
@@ -414,7 +421,7 @@ def report(o: LearnOptions, stages: Stages, work: Path, figures: dict[str, dict[
     start = o.preset if o.init_from is None else f"from {o.init_from}"
     lines = [f"# Learning loop ({layout}{start}, {o.episodes_per_task} episodes per task, sets {o.sets}"
              f"{' (1:1 mix)' if o.mix else ''}{', retry samples' + misses if o.retry_samples else ''}"
-             f"{', grouped by length' if o.group_by_length else ''}, "
+             f"{', grouped by length' if o.grouped else ''}, "
              f"batch {o.batch}, lr {o.lr}, grounding weight {o.grounding_weight}, seed {o.seed}, "
              f"device {o.device})", ""]
     if o.tasks in TASK_GROUPS:
@@ -525,7 +532,7 @@ def trainer_options(o: LearnOptions, work: Path) -> list[str]:
     if o.format != "d-inbc":  # the trainer's closed loop asks in d-inbc unless told
         argv += ["--eval_format", o.format]
     argv += ["--bf16", "True"] if o.device == "cuda" else ["--use_cpu", "True"]
-    if o.group_by_length:
+    if o.grouped:
         argv += ["--train_sampling_strategy", "group_by_length"]
     if o.image_cache_mb:
         argv += ["--image_cache_mb", str(o.image_cache_mb)]

@@ -16,7 +16,8 @@ steps, the time from one step's end to the next (its data loading included), med
 run stays within a few minutes on the 2-core machine. --moc-ablation adds the same step with MOC off (issue 28's
 arm (b)) beside each format that trains with MOC, and the ratio of the two; --downsample-ratio 1.0 gives the model
 4x the image tokens a frame (MOC drops image tokens only, so its gain grows with their share of the sequence).
---group-by-length adds the Trainer's step with batches of like length (`learn.py --group-by-length`). A batch costs
+--group-by-length adds the step with the other sampling than learn.py's: random batches where learn.py groups them
+by length (litevlp-m), batches of like length where it does not (d-inbc; `learn.py --group-by-length`). A batch costs
 its longest sample, so the padding's share of the LLM slots is printed beside the tokens, and the mean step beside
 the median: where short and long batches alternate, the mean is what sets the steps a minute.
 """
@@ -231,7 +232,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--answer", default="multi", choices=ANSWER_MODES,
                    help="The main sets' answers (`learn.py --answer`): every remaining action, or the next one.")
     p.add_argument("--group-by-length", action="store_true",
-                   help="Also time the Trainer's step with batches of like length (`learn.py --group-by-length`).")
+                   help="Also time the step with the other sampling than learn.py's (random or grouped by length).")
     args = p.parse_args(argv)
     histories = [int(h) for h in args.max_history.split(",")] if args.max_history else [None]
     import torch
@@ -251,8 +252,9 @@ def main(argv: list[str] | None = None) -> None:
                       ["--image_cache_mb", str(args.image_cache_mb)]}
             if args.moc_ablation and o.uses_moc:
                 setups["MOC off"] = ["--moc", "False"]
-            if args.group_by_length:
-                setups["grouped by length"] = ["--train_sampling_strategy", "group_by_length"]
+            if args.group_by_length:  # the other sampling than learn.py's for this format
+                other = "random" if o.grouped else "group_by_length"
+                setups[f"sampling {other}"] = ["--train_sampling_strategy", other]
             runs = {k: parsed(o, data, model, root / "run", args.steps + 2, v) for k, v in setups.items()}
             parts = {k: part_times(run, args.steps) for k, run in runs.items()}
             workers = parsed(o, data, model, root / "run", args.steps + 2, ["--dataloader_num_workers", "1"])

@@ -467,6 +467,21 @@ def test_learn_benchmark_names_the_long_horizon_tasks_and_checks_options_before_
     assert not (tmp_path / "refused").exists() and len(ran) == 11  # those of the first run only
 
 
+@pytest.mark.parametrize("argv, grouped", [([], False), (["--format", "litevlp-m"], True),
+                                           (["--format", "litevlp-m", "--no-group-by-length"], False),
+                                           (["--group-by-length"], True)])
+def test_learn_benchmark_groups_litevlp_m_batches_by_length_unless_told(learn_loop, tmp_path, argv, grouped):
+    """litevlp-m trains on batches of like length by default (its requests are several times as long as the
+    one-image obj_loc samples beside them); d-inbc on random batches. Each way can be asked for."""
+    learn, _, _ = learn_loop
+    ran: list[list[str]] = []
+    work = tmp_path / "plan"
+    learn.main(["--work", str(work), *argv], runner=lambda argv, log: ran.append(argv) or 0)
+    train = " ".join(next(a for a in ran if a[1] == "train"))
+    assert ("--train_sampling_strategy group_by_length" in train) is grouped
+    assert (", grouped by length, " in (work / "report.md").read_text()) is grouped
+
+
 def test_learn_benchmark_draws_one_miss_count_per_action_when_asked(learn_loop, tmp_path):
     """--retry-misses N --retry-counts one goes to the main conversion (one retry sample per action, its count
     drawn from 1 .. N) and into the report's header; the held-out conversion has no retry samples."""
