@@ -48,13 +48,16 @@ class RunOutput:
 
 def run_options(model_args, data_args, training_args, fit_schedule: bool = False) -> dict:
     """Every option that decides the trained model, paths resolved. `fit_schedule` (--fit_schedule_to_budget) is
-    recorded only when on, so runs recorded before it resume."""
+    recorded only when on, and the sampler (--train_sampling_strategy: the training order) only when not the
+    Trainer's random one, so runs recorded before them resume."""
     model = {**asdict(model_args), "model": str(real_path(Path(model_args.model), "--model"))}
     data = {**asdict(data_args), "data": [str(real_path(Path(d), "--data")) for d in data_args.data]}
     data.pop("cache_dir", None)
     training = {name: getattr(training_args, name) for name in RESULT_FIELDS if hasattr(training_args, name)}
     if fit_schedule:
         training["fit_schedule_to_budget"] = True
+    if getattr(training_args, "train_sampling_strategy", "random") != "random":
+        training["train_sampling_strategy"] = training_args.train_sampling_strategy
     return json.loads(json.dumps({"model": model, "data": data, "training": training}, default=str))
 
 

@@ -132,6 +132,8 @@ def test_a_finished_run_is_kept_and_other_options_are_refused(tiny, conversion, 
     fitted = train("--time_budget_minutes", "60", "--fit_schedule_to_budget", "True", data=conversion, model=tiny,
                    out=out)  # the fitted schedule decides the weights: a run made without it is another run
     one_line(fitted, 2, "other options", "fit_schedule_to_budget")
+    grouped = train("--train_sampling_strategy", "group_by_length", data=conversion, model=tiny, out=out)
+    one_line(grouped, 2, "other options", "train_sampling_strategy")  # the training order decides the weights too
     again = train(data=conversion, model=tiny, out=out)
     assert again.exit_code == 0 and "nothing to do" in again.output, again.output
     assert listing(out) == before  # neither run touched the finished model
